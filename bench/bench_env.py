@@ -27,7 +27,7 @@ TARGETS = {  # read by bench.run_all
 }
 
 
-def _random_actions(rng: np.random.Generator, avail: np.ndarray) -> np.ndarray:
+def random_actions(rng: np.random.Generator, avail: np.ndarray) -> np.ndarray:
     """Uniform over available actions: avail uint8 [..., 6] -> int64 [...]."""
     return (rng.random(avail.shape) * avail).argmax(-1)
 
@@ -35,11 +35,16 @@ def _random_actions(rng: np.random.Generator, avail: np.ndarray) -> np.ndarray:
 def batch_steps_per_s(n_envs: int, seconds: float = 2.0, seed: int = 0) -> float:
     """Env steps/s of BatchHOPredatorPrey at n_envs, timing step() and reset() only."""
     env = BatchHOPredatorPrey(n_envs, seeds=seed)
-    rng = np.random.default_rng(seed)
+    return timed_steps_per_s(env, n_envs, seconds, np.random.default_rng(seed))
+
+
+def timed_steps_per_s(env, n_envs: int, seconds: float, rng: np.random.Generator) -> float:
+    """Env steps/s of a batch env under uniform random actions, timing step() and the
+    resets of finished envs only (the action draw is untimed)."""
     _, _, avail = env.reset()
     env_steps, timed = 0, 0.0
     while timed < seconds:
-        actions = _random_actions(rng, avail)  # untimed
+        actions = random_actions(rng, avail)  # untimed
         t0 = time.perf_counter()
         _, _, avail, _, term, trunc = env.step(actions)
         done = term | trunc
@@ -57,7 +62,7 @@ def single_steps_per_s(seconds: float = 2.0, seed: int = 0) -> float:
     _, infos = env.reset(seed=seed)
     steps, timed = 0, 0.0
     while timed < seconds:
-        actions = {a: int(_random_actions(rng, infos[a]["action_mask"])) for a in env.agents}
+        actions = {a: int(random_actions(rng, infos[a]["action_mask"])) for a in env.agents}
         t0 = time.perf_counter()
         _, _, _, _, infos = env.step(actions)
         if not env.agents:
@@ -74,7 +79,7 @@ def run(report) -> None:
     warm = BatchHOPredatorPrey(8, seeds=0)
     _, _, avail = warm.reset()
     for _ in range(50):
-        _, _, avail, _, term, trunc = warm.step(_random_actions(np.random.default_rng(0), avail))
+        _, _, avail, _, term, trunc = warm.step(random_actions(np.random.default_rng(0), avail))
         if (term | trunc).any():
             _, _, avail = warm.reset(term | trunc)
     report("env/batch_warmup_s", time.perf_counter() - t0, "s", "jit compile or cache load")

@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from bench.bench_env import random_actions, timed_steps_per_s
+
 N_ENVS = 8
 SECONDS = 3.0  # per env
 ENVS = {  # env.name -> (module it needs, note)
@@ -28,11 +30,6 @@ ENVS = {  # env.name -> (module it needs, note)
     "rware": ("rware", "rware tiny, 2 robots"),
     "smax": ("jaxmarl", "SMAX 3s5z vs the heuristic enemy (jitted vmap)"),
 }
-
-
-def _random_actions(rng: np.random.Generator, avail: np.ndarray) -> np.ndarray:
-    """Uniform over available actions: avail uint8 [B, N, A] -> int64 [B, N]."""
-    return (rng.random(avail.shape) * avail).argmax(-1)
 
 
 def env_steps_per_s(name: str, n_envs: int = N_ENVS, seconds: float = SECONDS,
@@ -46,21 +43,10 @@ def env_steps_per_s(name: str, n_envs: int = N_ENVS, seconds: float = SECONDS,
     env = make_batch_env(cfg.env, n_envs, seed)
     _, _, avail = env.reset()
     rng = np.random.default_rng(seed)
-    env.step(_random_actions(rng, avail))  # SMAX compiles its step here
+    env.step(random_actions(rng, avail))  # SMAX compiles its step here
     env.reset()
     build = time.perf_counter() - t0
-    _, _, avail = env.reset()
-    steps, timed = 0, 0.0
-    while timed < seconds:
-        actions = _random_actions(rng, avail)  # untimed
-        t = time.perf_counter()
-        _, _, avail, _, term, trunc = env.step(actions)
-        done = term | trunc
-        if done.any():
-            _, _, avail = env.reset(done)
-        timed += time.perf_counter() - t
-        steps += n_envs
-    return steps / timed, build
+    return timed_steps_per_s(env, n_envs, seconds, rng), build
 
 
 TRAIN_STEPS = 3000

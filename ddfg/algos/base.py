@@ -72,13 +72,22 @@ class Algorithm:
     def n_factors(self) -> int:
         return 0
 
+    @property
+    def acting_net(self) -> Policy:
+        """The trained network that actors run (default ``self.net``)."""
+        return self.net
+
     def make_policy(self) -> Policy:
-        """A fresh inference-only policy (for actors and evaluation)."""
-        raise NotImplementedError
+        """A fresh inference-only copy of ``acting_net`` (for actors and evaluation)."""
+        net = self.acting_net
+        pol = type(net)(self.cfg, self.spec)
+        pol.load_state_dict(net.state_dict())
+        pol.requires_grad_(False)
+        return pol
 
     def weights(self) -> dict[str, Tensor]:
-        """The tensors actors need (the policy's state dict)."""
-        raise NotImplementedError
+        """The tensors actors need (``acting_net``'s state dict)."""
+        return self.acting_net.weights()
 
     def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         """One gradient step on a batch of episodes from the Q replay."""

@@ -169,15 +169,6 @@ class DDFG(Algorithm):
     def n_factors(self) -> int:
         return self.net.n_factors
 
-    def make_policy(self) -> DDFGPolicy:
-        pol = DDFGPolicy(self.cfg, self.spec)
-        pol.load_state_dict(self.net.state_dict())
-        pol.requires_grad_(False)
-        return pol
-
-    def weights(self) -> dict[str, Tensor]:
-        return self.net.weights()
-
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
             self.target.load_state_dict(self.net.state_dict())

@@ -147,14 +147,9 @@ class MADDPG(Algorithm):
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.lr_q, eps=a.adam_eps)
         self.steps = 0  # gradient steps (= soft target updates)
 
-    def make_policy(self) -> MADDPGPolicy:
-        pol = MADDPGPolicy(self.cfg, self.spec)
-        pol.load_state_dict(self.actor.state_dict())
-        pol.requires_grad_(False)
-        return pol
-
-    def weights(self) -> dict[str, Tensor]:
-        return self.actor.weights()
+    @property
+    def acting_net(self) -> MADDPGPolicy:
+        return self.actor
 
     def soft_update(self) -> None:
         tau = self.cfg.algo.maddpg_tau

@@ -164,15 +164,6 @@ class MixingAlgorithm(Algorithm):
 
     # --- shared ---
 
-    def make_policy(self) -> AgentQPolicy:
-        pol = AgentQPolicy(self.cfg, self.spec)
-        pol.load_state_dict(self.net.state_dict())
-        pol.requires_grad_(False)
-        return pol
-
-    def weights(self) -> dict[str, Tensor]:
-        return self.net.weights()
-
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
             self.target.load_state_dict(self.net.state_dict())

@@ -13,21 +13,13 @@ from ddfg.algos.casec import casec_edges, sparsity_loss
 from ddfg.envs.registry import make_batch_env
 from ddfg.networks import signed_root
 from ddfg.runner import env_spec
-from tests.algos.test_dcg import (
+from tests.algos.helpers import (
     TINY,
     losses_go_down,
     play_matrix_game,
     tiny_batch,
     train_tiny_hopp,
 )
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def test_edge_count():

@@ -7,77 +7,18 @@ import numpy as np
 import pytest
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.ddfg import prev_actions
 from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec, train_local
-from learner.metrics import read_jsonl
-from learner.replay import EpisodeReplay
-
-TINY = ["env.grid_size=5", "env.n_agents=4", "env.n_prey=2", "env.max_steps=20",
-        "replay.q_episodes=16"]
-LOCAL_HOPP = ["run.mode=local", "env.grid_size=5", "env.n_agents=3", "env.n_prey=2",
-              "env.max_steps=20", "run.envs_per_actor=4", "eval.every_env_steps=1000",
-              "eval.episodes=2", "run.progress=false", "run.total_env_steps=2000",
-              "metrics.port=0"]
-MATRIX = ["run.mode=local", "env.name=matrix", "run.total_env_steps=400",
-          "run.envs_per_actor=16", "eval.every_env_steps=200", "eval.episodes=4",
-          "replay.q_episodes=500", "run.progress=false", "algo.epsilon_anneal_steps=300",
-          "metrics.port=0"]
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # small tensors: threads only contend on a shared machine
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-def tiny_batch(cfg, n=8):
-    """An algorithm and n random-policy episodes of the tiny HO-PP, acted on by its policy."""
-    spec = env_spec(cfg)
-    algo = build(cfg, spec)
-    worker = ActorWorker(make_batch_env(cfg.env, 8, 0), algo.make_policy(), epsilon=1.0)
-    replay = EpisodeReplay(16, spec, algo.n_factors)
-    while len(replay) < n:
-        for ep in worker.step():
-            replay.insert(ep)
-    return algo, replay.latest(n)
-
-
-def losses_go_down(cfg, steps=60):
-    torch.manual_seed(0)
-    algo, batch = tiny_batch(cfg)
-    first = algo.update(batch)
-    for _ in range(steps):
-        last = algo.update(batch)
-    assert np.isfinite(last["grad_norm_q"])
-    assert last["loss_q"] < 0.5 * first["loss_q"]
-    return algo, batch, first, last
-
-
-def train_tiny_hopp(tmp_path, name, *extra):
-    cfg = C.load_config(None, LOCAL_HOPP + [f"algo.name={name}", f"run.dir={tmp_path}",
-                                            *extra])
-    train_local(cfg)
-    lines = read_jsonl(tmp_path / "metrics.jsonl")
-    assert lines[-1]["env_steps"] >= 2000 and lines[-1]["updates"] > 0
-    assert any("test_return_mean" in r for r in lines)
-    assert all(np.isfinite(r["loss_q"]) for r in lines if "loss_q" in r)
-    return lines
-
-
-def play_matrix_game(tmp_path, name, *extra):
-    """The one-step three-agent relative-overgeneralisation game runs (no claim on who wins)."""
-    cfg = C.load_config(None, MATRIX + [f"algo.name={name}", f"run.dir={tmp_path}", *extra])
-    res = train_local(cfg)
-    assert np.isfinite(res["test_return_mean"])
-    assert read_jsonl(tmp_path / "metrics.jsonl")[-1]["updates"] > 0
-    return res
+from ddfg.runner import env_spec
+from tests.algos.helpers import (
+    TINY,
+    losses_go_down,
+    play_matrix_game,
+    tiny_batch,
+    train_tiny_hopp,
+)
 
 
 def test_yaml_sets_dcg_defaults():

@@ -6,23 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
-from ddfg.algos import build
-from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec, greedy_first_actions, train_local
-from learner.replay import EpisodeReplay
+from ddfg.runner import train_local
+from tests.algos.helpers import TINY, greedy_joint_action, matrix_game, tiny_batch
 
-RO_GAME = [
-    "run.mode=local", "env.name=matrix", "run.total_env_steps=2000", "run.envs_per_actor=16",
-    "eval.every_env_steps=1000", "eval.episodes=4", "replay.q_episodes=500",
-    "run.progress=false", "algo.n_factors=2", "algo.epsilon_anneal_steps=1500",
-    "eval.graph=mode", "run.seed=0", "metrics.port=0",
-]
-
-
-def greedy_joint_action(run_dir) -> tuple[int, ...]:
-    return greedy_first_actions(run_dir / "checkpoints" / "latest.pt")
+RO_GAME = matrix_game(2000, 1500, "algo.n_factors=2", "eval.graph=mode", "run.seed=0")
 
 
 @pytest.mark.slow
@@ -40,25 +28,13 @@ def test_relative_overgeneralisation_needs_a_third_order_factor(tmp_path):
     assert greedy_joint_action(tmp_path / "none") != (0, 0, 0)
 
 
-TINY_HOPP = ["env.grid_size=5", "env.n_agents=4", "env.n_prey=2", "env.max_steps=20",
-             "algo.n_factors=3", "replay.q_episodes=16"]
-
-
-def _tiny_batch(cfg):
-    spec = env_spec(cfg)
-    algo = build(cfg, spec)
-    worker = ActorWorker(make_batch_env(cfg.env, 8, 0), algo.make_policy(), epsilon=1.0)
-    replay = EpisodeReplay(16, spec, algo.n_factors, store_logp=True)
-    while len(replay) < 8:
-        for ep in worker.step():
-            replay.insert(ep)
-    return algo, replay.latest(8)
+TINY_HOPP = [*TINY, "algo.n_factors=3"]
 
 
 def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
     cfg = C.load_config(None, TINY_HOPP)
     torch.manual_seed(0)
-    algo, batch = _tiny_batch(cfg)
+    algo, batch = tiny_batch(cfg, store_logp=True)
     first = algo.update(batch)
     for _ in range(60):
         last = algo.update(batch)
@@ -70,7 +46,7 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
 def test_graph_update_improves_the_ppo_objective():
     cfg = C.load_config(None, TINY_HOPP + ["algo.lr_graph=0.001"])
     torch.manual_seed(0)
-    algo, batch = _tiny_batch(cfg)
+    algo, batch = tiny_batch(cfg, store_logp=True)
     before = [p.detach().clone() for p in algo.net.graph.parameters()]
     s1 = algo.graph_update(batch)
     s2 = algo.graph_update(batch)
@@ -83,7 +59,7 @@ def test_graph_update_improves_the_ppo_objective():
 @pytest.mark.parametrize("kind", ["random", "full", "none"])
 def test_fixed_graph_policies_have_no_graph_training(kind):
     cfg = C.load_config(None, TINY_HOPP + [f"algo.graph_policy={kind}"])
-    algo, batch = _tiny_batch(cfg)
+    algo, batch = tiny_batch(cfg, store_logp=True)
     assert algo.graph_update(batch) == {}
     assert algo.update(batch)["loss_q"] > 0
     if kind == "full":

@@ -10,39 +10,21 @@ import numpy as np
 import pytest
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
 from ddfg.algos import build, known
 from ddfg.algos.maddpg import MADDPG, gumbel_softmax_hard, masked_logits
-from ddfg.envs.registry import make_batch_env
 from ddfg.runner import env_spec, train_local
 from learner.metrics import read_jsonl
-from learner.replay import EpisodeReplay
+from tests.algos.helpers import TINY3, TRAIN, matrix_game, random_batch
 
-TINY_HOPP = ["algo.name=maddpg", "env.grid_size=5", "env.n_agents=3", "env.n_prey=2",
-             "env.max_steps=20", "replay.q_episodes=16"]
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # small tensors: threads only contend with each other on a shared machine
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+TINY_HOPP = ["algo.name=maddpg", *TINY3]
+MATRIX = ["algo.name=maddpg", *matrix_game(800, 400)]
 
 
 def _tiny_batch(cfg, seed: int = 0):
     torch.manual_seed(seed)
-    spec = env_spec(cfg)
-    algo = build(cfg, spec)
-    worker = ActorWorker(make_batch_env(cfg.env, 8, seed), algo.make_policy(), epsilon=1.0,
-                         seed=seed)
-    replay = EpisodeReplay(16, spec, algo.n_factors)
-    while len(replay) < 8:
-        for ep in worker.step():
-            replay.insert(ep)
-    return algo, replay.latest(8)
+    algo = build(cfg, env_spec(cfg))
+    return algo, random_batch(cfg, algo, seed=seed)
 
 
 def expected_actor_q(algo: MADDPG, batch) -> float:
@@ -230,10 +212,7 @@ def test_checkpoint_round_trip_and_published_weights():
 
 def test_trains_a_tiny_hopp_locally(tmp_path):
     run = tmp_path / "run"
-    cfg = C.load_config(None, TINY_HOPP + [
-        "run.mode=local", "run.envs_per_actor=4", "eval.every_env_steps=1000",
-        "eval.episodes=2", "run.progress=false", "run.total_env_steps=2000", "metrics.port=0",
-        f"run.dir={run}"])
+    cfg = C.load_config(None, TINY_HOPP + TRAIN + [f"run.dir={run}"])
     res = train_local(cfg)
     assert np.isfinite(res["test_return_mean"])
     lines = read_jsonl(run / "metrics.jsonl")
@@ -247,11 +226,7 @@ def test_trains_a_tiny_hopp_locally(tmp_path):
 
 def test_one_step_matrix_game_runs(tmp_path):
     run = tmp_path / "matrix"
-    cfg = C.load_config(None, [
-        "algo.name=maddpg", "run.mode=local", "env.name=matrix", "run.total_env_steps=800",
-        "run.envs_per_actor=16", "eval.every_env_steps=400", "eval.episodes=4",
-        "replay.q_episodes=500", "run.progress=false", "algo.epsilon_anneal_steps=400",
-        "metrics.port=0", f"run.dir={run}"])
+    cfg = C.load_config(None, MATRIX + [f"run.dir={run}"])
     res = train_local(cfg)
     assert np.isfinite(res["test_return_mean"])
     lines = read_jsonl(run / "metrics.jsonl")

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.mixing import masked_argmax, prev_actions
@@ -22,36 +21,14 @@ from ddfg.factors import build_factors
 from ddfg.mixers import QMixer, QPlexMixer
 from ddfg.runner import env_spec, train_local
 from learner.metrics import read_jsonl
-from learner.replay import EpisodeReplay
-from tests.algos.test_ddfg import greedy_joint_action
+from tests.algos.helpers import TINY3, TRAIN, greedy_joint_action, matrix_game, random_batch
 
 ALGOS = ["vdn", "qmix", "cw_qmix", "ow_qmix", "qtran", "qplex"]
-TINY_HOPP = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=20",
-             "replay.q_episodes=16"]
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread, as training runs (run.torch_threads=1): tiny nets are faster so."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+TINY_HOPP = TINY3
 
 
 def tiny(name: str, *extra: str) -> C.Config:
     return C.load_config(None, TINY_HOPP + [f"algo.name={name}", *extra])
-
-
-def tiny_batch(cfg, algo, n: int = 8, seed: int = 0):
-    """n random-policy episodes (epsilon 1) of the tiny HO-PP as a replay batch."""
-    worker = ActorWorker(make_batch_env(cfg.env, n, seed), algo.make_policy(), epsilon=1.0,
-                         seed=seed)
-    replay = EpisodeReplay(2 * n, env_spec(cfg), algo.n_factors)
-    while len(replay) < n:
-        for ep in worker.step():
-            replay.insert(ep)
-    return replay.latest(n)
 
 
 def randomise(module: torch.nn.Module, seed: int, std: float = 1.0) -> None:
@@ -89,7 +66,7 @@ def test_update_on_a_fixed_batch_reduces_the_loss(name):
     cfg = tiny(name)
     torch.manual_seed(0)
     algo = build(cfg, env_spec(cfg))
-    batch = tiny_batch(cfg, algo)
+    batch = random_batch(cfg, algo)
     first = algo.update(batch)
     for _ in range(40):
         last = algo.update(batch)
@@ -187,7 +164,7 @@ def test_qplex_algorithm_q_tot_is_maximised_by_its_actors_choice():
     cfg = tiny("qplex")
     torch.manual_seed(0)
     algo = build(cfg, env_spec(cfg))
-    batch = tiny_batch(cfg, algo, n=4)
+    batch = random_batch(cfg, algo, n=4)
     for _ in range(10):
         algo.update(batch)
     randomise(algo.mixer, 3, std=0.5)  # mixer weights far from their small initialisation
@@ -244,7 +221,7 @@ def test_vdn_equals_ddfg_without_sampled_factors():
     assert set(vdn.net.state_dict()) == set(ddfg.net.state_dict())
     ddfg.net.load_state_dict(vdn.net.state_dict())
     ddfg.target.load_state_dict(vdn.target.state_dict())
-    batch = tiny_batch(cfg_v, vdn)
+    batch = random_batch(cfg_v, vdn)
     assert batch["adjacency"].shape[-1] == 0 and ddfg.n_factors == 0
 
     mask = batch["mask"]
@@ -279,7 +256,7 @@ def test_checkpoint_round_trip(name):
     spec = env_spec(cfg)
     torch.manual_seed(0)
     algo = build(cfg, spec)
-    batch = tiny_batch(cfg, algo, n=4)
+    batch = random_batch(cfg, algo, n=4)
     for _ in range(3):
         algo.update(batch)
     algo.on_episodes(cfg.algo.target_update_episodes)  # targets differ from the start
@@ -301,9 +278,6 @@ def test_checkpoint_round_trip(name):
 
 # ---------------------------------------------------------------------------- end to end
 
-TRAIN = ["run.mode=local", "run.envs_per_actor=4", "eval.every_env_steps=1000",
-         "eval.episodes=2", "run.progress=false", "run.total_env_steps=2000", "metrics.port=0"]
-
 
 @pytest.mark.parametrize("name", ALGOS)
 def test_trains_locally_on_tiny_hopp(name, tmp_path):
@@ -318,10 +292,7 @@ def test_trains_locally_on_tiny_hopp(name, tmp_path):
     assert (tmp_path / "checkpoints" / "latest.pt").exists()
 
 
-RO_GAME = ["run.mode=local", "env.name=matrix", "run.envs_per_actor=16",
-           "run.total_env_steps=480", "eval.every_env_steps=240", "eval.episodes=4",
-           "replay.q_episodes=500", "run.progress=false", "algo.epsilon_anneal_steps=400",
-           "run.seed=0", "metrics.port=0"]
+RO_GAME = matrix_game(480, 400, "run.seed=0")
 
 
 @pytest.mark.parametrize("name", ALGOS)

@@ -15,21 +15,13 @@ from ddfg.algos import build
 from ddfg.coordination import max_pair_payoff, max_spanning_tree, pair_index
 from ddfg.envs.registry import make_batch_env
 from ddfg.runner import env_spec
-from tests.algos.test_dcg import (
+from tests.algos.helpers import (
     TINY,
     losses_go_down,
     play_matrix_game,
     tiny_batch,
     train_tiny_hopp,
 )
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _acting(graph: str, n_agents=4, seed=0):

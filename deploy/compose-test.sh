@@ -17,7 +17,9 @@
 #  6. scales to ACTORS+1 with `up --scale actor=N` and sees that many actors alive;
 #  7. kills the learner the same way: Docker restarts it, it resumes from its checkpoint
 #     (weights_version continues from > 0 and rises), the actors carry on;
-#  8. always tears the project down (`down -v`, trap), whatever happened.
+#  8. restarts the learner by hand (`restart learner`, SIGTERM): it checkpoints and tells the
+#     actors "interrupted"; they keep running in their containers and go on with it;
+#  9. always tears the project down (`down -v`, trap), whatever happened.
 # All traffic stays on the compose network and loopback. Bounded: COMPOSE_TEST_LIMIT_S
 # (default 840 s) for the whole run, builds included.
 set -euo pipefail
@@ -315,6 +317,40 @@ done
     "(want > 0 and rising), actors_alive $(promq 'ddfg_actors_alive')"
 log "OK: learner resumed (weights_version $v1 -> $v, actors_alive $(promq 'ddfg_actors_alive'))" \
     "$(docker logs "$lid" 2>&1 | grep -m1 -o 'resumed .*' || true)"
+
+# --- 8. `restart learner` (SIGTERM, by hand): it says "interrupted", the actors wait --------
+# The actors must outlive it in their containers (no exit, no Docker restart) and go on
+# with the resumed learner.
+declare -A arc0
+for c in $(compose ps -q actor); do arc0[$c]=$(docker inspect -f '{{.RestartCount}}' "$c"); done
+v_before=$(promq 'ddfg_weights_version')
+tr0=$(date +%s)
+log "${COMPOSE[*]} restart learner (SIGTERM: checkpoint, status interrupted)"
+compose restart -t 60 learner >/tmp/ddfg-compose-test-restart.log 2>&1 \
+    || { sed 's/^/    /' /tmp/ddfg-compose-test-restart.log; fail "restart learner failed"; }
+rstart=$(date -d "$(docker inspect -f '{{.State.StartedAt}}' "$lid")" +%s)
+rv1= rok=0
+while (( $(date +%s) - tr0 < ${COMPOSE_TEST_RESUME_S:-150} )); do
+    bounded
+    sleep 1
+    v=$(promq 'ddfg_weights_version'); vts=$(promq 'ddfg_weights_version' time)
+    [[ -n $v ]] && gt "$vts" "$rstart" || continue
+    [[ -z $rv1 ]] && rv1=$v
+    gt "$v" "$rv1" && ge "$(promq 'ddfg_actors_alive')" "$want" && { rok=1; break; }
+done
+(( rok )) || fail "after restart learner: weights_version first ${rv1:-none}, now ${v:-?}" \
+    "(want rising), actors_alive $(promq 'ddfg_actors_alive') (want $want)"
+gt "$rv1" 0 || fail "after restart learner: weights_version restarted from ${rv1} (a fresh run?)"
+for c in "${!arc0[@]}"; do
+    read -r st rc < <(docker inspect -f '{{.State.Status}} {{.RestartCount}}' "$c")
+    [[ $st == running && $rc == "${arc0[$c]}" ]] \
+        || fail "actor $(docker inspect -f '{{.Name}}' "$c") did not outlive restart learner" \
+            "(status $st, RestartCount ${arc0[$c]} -> $rc)"
+done
+docker logs "$lid" 2>&1 | grep -q -i 'interrupt' \
+    || fail "the learner's log does not say it was interrupted"
+log "OK: restart learner: weights_version $v_before -> $rv1 -> $v, all ${#arc0[@]} actors" \
+    "kept running (no exit, no Docker restart), actors_alive $(promq 'ddfg_actors_alive')"
 
 # summary (through Prometheus, plus the run directory on the volume)
 sum_line=""

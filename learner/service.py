@@ -140,6 +140,9 @@ class LearnerService:
             # (no session, no goodbye: a put would retry opening it for the whole deadline)
             if serving and not (self.loop.done() or self.stop_actors_on_interrupt):
                 self._status("interrupted")  # actors wait for a learner to come back
+                log.info("interrupted at env_steps=%d version=%d: actors pause until a "
+                         "learner is back", self.loop.learner.env_steps,
+                         self.loop.learner.version)
             elif serving:  # the run is over: every actor stops
                 self._status("stopping")
                 try:

@@ -67,7 +67,7 @@ def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
 
     from ddfg import config as C
     from ddfg.launch import _quiet_logging, check_ports, stop_on_signals
-    from learner.service import LearnerService, learner_transport
+    from learner.service import LearnerService, learner_transport, lower_priority
 
     class TimedLearner(LearnerService):
         puts: list = []
@@ -83,6 +83,7 @@ def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
+        lower_priority(cfg.run.learner_nice)  # as run_learner does
         svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop)
 
         def sample() -> None:
@@ -216,9 +217,10 @@ def percentile(xs: list[float], q: float) -> float:
 
 
 def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0.0,
-          run_dir: str | None = None) -> None:
+          run_dir: str | None = None, overrides: tuple[str, ...] = ()) -> None:
     """``run_dir``: train there instead of a temp dir (a new run with the default budget,
-    or ``--resume`` of the one there), so a soak is also the start of a real run."""
+    or ``--resume`` of the one there), so a soak is also the start of a real run.
+    ``overrides``: extra ``key=value`` settings (e.g. ``run.learner_nice=10``)."""
     from ddfg import config as C
     from ddfg.launch import ProcessLauncher
     from ddfg.runner import prepare_run
@@ -230,7 +232,7 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
     mport = _free_port()
     launch = ["run.mode=processes", f"run.num_actors={k}",
               f"transport.listen=tcp/127.0.0.1:{_free_port()}", f"metrics.port={mport}",
-              "run.progress=false"]
+              "run.progress=false", *overrides]
     resume = bool(run_dir) and (Path(run_dir) / "config.yaml").exists()
     if resume:
         base = C.Config()
@@ -321,6 +323,7 @@ def main() -> None:
     p.add_argument("--soak", type=float, default=0.0, help="soak seconds with 4 actors")
     p.add_argument("--run-dir", help="soak: train in this run dir (new, or resumed)")
     p.add_argument("--out", help="JSON-lines file (as a bench.run_all child)")
+    p.add_argument("overrides", nargs="*", help="key=value settings for the service")
     args = p.parse_args()
 
     def printer(name, value, unit, note="", **_):
@@ -329,10 +332,11 @@ def main() -> None:
     report = JsonReport(args.out) if args.out else printer
     if args.soak:
         drive(4, report, warmup_s=args.warmup, window_s=args.soak, soak_s=args.soak,
-              run_dir=args.run_dir)
+              run_dir=args.run_dir, overrides=tuple(args.overrides))
     else:
         for k in args.actors or ACTORS:
-            drive(k, report, warmup_s=args.warmup, window_s=args.window)
+            drive(k, report, warmup_s=args.warmup, window_s=args.window,
+                  overrides=tuple(args.overrides))
     if args.out:
         report.close()
 

@@ -70,7 +70,8 @@ class Algorithm:
 
     @property
     def n_factors(self) -> int:
-        return 0
+        """Columns of the adjacency matrices its episodes carry (``acting_net``'s)."""
+        return self.acting_net.n_factors
 
     @property
     def acting_net(self) -> Policy:

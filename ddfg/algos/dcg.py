@@ -97,10 +97,6 @@ class PairwiseCG(Algorithm):
         self.q_opt = torch.optim.Adam(self._q_params, lr=a.lr_q, eps=a.adam_eps)
         self.last_target_update = 0
 
-    @property
-    def n_factors(self) -> int:
-        return self.net.n_factors
-
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
             self.target.load_state_dict(self.net.state_dict())

@@ -165,10 +165,6 @@ class DDFG(Algorithm):
         self._q_params = q_params
         self.last_target_update = 0
 
-    @property
-    def n_factors(self) -> int:
-        return self.net.n_factors
-
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
             self.target.load_state_dict(self.net.state_dict())

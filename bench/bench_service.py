@@ -18,6 +18,7 @@ queue and its pending episodes every 30 s.
     python -m bench.bench_service                 # K = 1, 2, 4
     python -m bench.bench_service --actors 4      # one K
     python -m bench.bench_service --soak 1800     # the 30-minute soak
+    python -m bench.bench_service --actors 4 KEY=VALUE ...   # a setting side by side
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
 
     from ddfg import config as C
     from ddfg.launch import _quiet_logging, check_ports, stop_on_signals
-    from learner.service import LearnerService, learner_transport, lower_priority
+    from learner.service import LearnerService, learner_transport
 
     class TimedLearner(LearnerService):
         puts: list = []
@@ -83,7 +84,6 @@ def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
-        lower_priority(cfg.run.learner_nice)  # as run_learner does
         svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop)
 
         def sample() -> None:
@@ -220,7 +220,7 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
           run_dir: str | None = None, overrides: tuple[str, ...] = ()) -> None:
     """``run_dir``: train there instead of a temp dir (a new run with the default budget,
     or ``--resume`` of the one there), so a soak is also the start of a real run.
-    ``overrides``: extra ``key=value`` settings (e.g. ``run.learner_nice=10``)."""
+    ``overrides``: extra ``key=value`` settings, for side-by-side trials of a setting."""
     from ddfg import config as C
     from ddfg.launch import ProcessLauncher
     from ddfg.runner import prepare_run

@@ -46,10 +46,6 @@ class RunConfig:
     stagger_episodes: bool = True
     """Cut each actor env's first episode at a different length (a bootstrapped time-limit
     truncation), so episodes end spread over time instead of envs_per_actor at once."""
-    learner_nice: int = 0
-    """Niceness (0..19) the learner's training threads take (not its Zenoh threads, which
-    are started first): on a host shared with actors, their weight updates and episodes
-    then get a core first. 0 leaves the priority alone."""
 
 
 @dataclass
@@ -428,7 +424,6 @@ def validate(cfg: Config) -> None:
     check(r.envs_per_actor >= 1, "run.envs_per_actor", "must be >= 1")
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
-    check(0 <= r.learner_nice <= 19, "run.learner_nice", "a niceness from 0 to 19")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")
     check(e.n_agents >= 1, "env.n_agents", "must be >= 1")
@@ -496,8 +491,7 @@ def dump(cfg: Config) -> str:
 # Keys a resumed run may change without being "another config".
 RESUMABLE_KEYS = {
     "run.total_env_steps", "run.progress", "run.mode", "run.num_actors", "run.envs_per_actor",
-    "run.torch_threads", "run.stagger_episodes", "run.learner_nice", "checkpoint.every_s",
-    "eval.every_env_steps",
+    "run.torch_threads", "run.stagger_episodes", "checkpoint.every_s", "eval.every_env_steps",
     "eval.episodes", "eval.graph", "eval.background",
     "metrics.port", "transport.listen", "transport.connect", "transport.user",
     "transport.password", "transport.dictionary_file", "transport.tls",

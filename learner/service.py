@@ -14,7 +14,6 @@ resumed run writes a ``"resumed": true`` line to metrics.jsonl with the restored
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import threading
 import time
@@ -169,15 +168,6 @@ class LearnerService:
             log.debug("status put failed: %s", e)
 
 
-def lower_priority(nice: int) -> None:
-    """Raise the calling thread's niceness to ``nice`` (Linux: per thread; threads started
-    from it later inherit it). No-op at 0 or where the OS has no per-thread priorities."""
-    if nice <= 0 or not hasattr(os, "setpriority"):
-        return
-    tid = threading.get_native_id()
-    os.setpriority(os.PRIO_PROCESS, tid, max(nice, os.getpriority(os.PRIO_PROCESS, tid)))
-
-
 def run_learner(cfg: C.Config, *, resume: bool) -> dict:
     """Entry point of a learner process: SIGTERM/SIGINT stop it cleanly (checkpoint kept)."""
     import torch
@@ -189,7 +179,6 @@ def run_learner(cfg: C.Config, *, resume: bool) -> dict:
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
-        lower_priority(cfg.run.learner_nice)  # after the session: its threads keep theirs
         svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop,
                              stop_actors_on_interrupt=False)
         return svc.serve()

@@ -11,7 +11,6 @@ run:
   torch_threads: 1           # learner threads in local mode
   progress: true             # progress bar on stderr
   stagger_episodes: true     # cut each env's first episode at a different length: a steady stream
-  learner_nice: 0            # niceness of the learner's training threads (0..19): actors first on a shared host
 env:
   name: hopp
   grid_size: 10

@@ -69,8 +69,6 @@ def gumbel_softmax_hard(logits: Tensor, avail: Tensor, temperature: float,
 class MADDPGPolicy(Policy):
     """Inference-time MADDPG: the shared recurrent actor (what actors run and receive)."""
 
-    n_factors = 0
-
     def __init__(self, cfg, spec):
         super().__init__()
         a = cfg.algo

@@ -57,8 +57,6 @@ def prev_actions(actions: Tensor) -> Tensor:
 class AgentQPolicy(Policy):
     """Per-agent utilities Q_i(tau_i, .): the shared GRU and DDFG's order-1 factor head."""
 
-    n_factors = 0
-
     def __init__(self, cfg, spec):
         super().__init__()
         a = cfg.algo

@@ -2,8 +2,10 @@
 Zenoh on loopback) on the default config: HO-PP, the paper's update-to-data ratio.
 
 Per actor count K (each in a fresh child process running a real ``ProcessLauncher``):
-- env steps/s *trained on*: the learner's ``ddfg_env_steps_total`` over a window after a
-  warm-up (the learner holds the paper's ratio, so this is also what it can digest);
+- env steps/s *trained on*: the learner's ``ddfg_env_steps_total`` over a 120 s window after
+  a warm-up (the learner holds the paper's ratio, so this is also what it can digest), with
+  the rates of its 40 s sub-windows as the spread: the count moves by a round's 800 steps,
+  so a short window reads ~10% either way;
 - policy lag: the median of the learner's ``ddfg_policy_lag`` histogram over the window
   (versions between the weights an episode was acted with and the learner's at arrival);
 - weight broadcast latency: the learner and the actors run instrumented entry points (the
@@ -36,7 +38,8 @@ from bench.common import JsonReport, LoadMeter, relay, run_child
 
 ACTORS = (1, 2, 4)
 WARMUP_S = 45.0  # numba compilation, the first rounds, epsilon still 1
-WINDOW_S = 60.0
+WINDOW_S = 120.0
+SUB_WINDOW_S = 40.0  # the window's rate is also reported per sub-window, for its spread
 SOAK_SAMPLE_S = 30.0
 RECORD_ENV = "DDFG_BENCH_RECORD_DIR"
 TARGETS = {
@@ -255,22 +258,31 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
             launcher.supervise_once()
             time.sleep(0.5)
         m0, t0, cpu0 = _scrape(mport), time.monotonic(), _service_cpu_s(launcher)
+        total = soak_s or window_s
+        n_sub = max(1, round(total / SUB_WINDOW_S))
+        marks = [(t0, m0["ddfg_env_steps_total"])]  # (time, env steps) per sub-window end
         with LoadMeter() as load:
-            t_end = t0 + (soak_s or window_s)
-            while time.monotonic() < t_end:
-                launcher.supervise_once()
-                time.sleep(0.5)
-            m1, t1, cpu1 = _scrape(mport), time.monotonic(), _service_cpu_s(launcher)
+            for i in range(1, n_sub + 1):
+                t_end = t0 + total * i / n_sub
+                while time.monotonic() < t_end:
+                    launcher.supervise_once()
+                    time.sleep(0.5)
+                m1, t1 = _scrape(mport), time.monotonic()
+                marks.append((t1, m1["ddfg_env_steps_total"]))
+            cpu1 = _service_cpu_s(launcher)
     finally:
         launcher.stop()
     wall = t1 - t0
     steps = m1["ddfg_env_steps_total"] - m0["ddfg_env_steps_total"]
     updates = m1["ddfg_learner_updates_total"] - m0["ddfg_learner_updates_total"]
     own = (cpu1 - cpu0) / wall
+    # the rate moves by a round's 800 steps at every update round: show the spread too
+    subs = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(marks, marks[1:])]
     note = (f"{k} actors x {cfg.run.envs_per_actor} envs, {wall:.0f} s window after "
             f"{warmup_s:.0f} s warm-up; {updates:.0f} gradient steps; the learner's own "
-            f"metric; the service used {own:.1f} cores, other processes "
-            f"{max(0.0, load.other_cores - own):.1f}")
+            f"metric; {len(subs)} sub-windows of {wall / len(subs):.0f} s: "
+            f"{min(subs):.0f} .. {max(subs):.0f}; the service used {own:.1f} cores, other "
+            f"processes {max(0.0, load.other_cores - own):.1f}")
     report(f"{tag}/env_steps_per_s", steps / wall, "env steps/s", note)
     report(f"{tag}/policy_lag_median", histogram_median(m0, m1, "ddfg_policy_lag"),
            "versions", "median of ddfg_policy_lag over the window (bucket bound)")

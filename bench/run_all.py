@@ -52,7 +52,7 @@ TITLES = {
 # run only when asked (--only): longer than a bench run should be
 OPTIONAL = ["bench_soak"]
 TIMEOUTS = {"bench_soak": 2400.0}
-TOTAL_TARGET_S = 1200.0  # the end-to-end service runs take ~7 of it
+TOTAL_TARGET_S = 1200.0  # the end-to-end service runs take ~9 of it
 MODULE_TIMEOUT_S = 900.0
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
@@ -262,7 +262,11 @@ def render_section(res: dict) -> list[str]:
 
 def render(info: dict, results: dict[str, dict]) -> str:
     order = [m for m in MODULES if m in results] + [m for m in results if m not in MODULES]
-    total = sum(results[m]["wall_s"] for m in order)
+    # the target is a plain `make bench`'s: optional modules (the soak) are timed apart
+    plain = [m for m in order if m not in OPTIONAL]
+    total = sum(results[m]["wall_s"] for m in plain)
+    extra = "".join(f"; {m} {results[m]['wall_s']:.0f} s besides" for m in order
+                    if m in OPTIONAL)
     lines = [
         "# Benchmarks",
         "",
@@ -280,8 +284,9 @@ def render(info: dict, results: dict[str, dict]) -> str:
         f"| numpy | {info['numpy']} |",
         f"| numba | {info['numba']} |",
         f"| date | {info['date']} |",
-        f"| total wall time | {total:.0f} s over {len(order)} module(s) (target < "
-        f"{TOTAL_TARGET_S:.0f} s: {'met' if total < TOTAL_TARGET_S else 'missed'}) |",
+        f"| total wall time | {total:.0f} s over {len(plain)} module(s) of `make bench` "
+        f"(target < {TOTAL_TARGET_S:.0f} s: {'met' if total < TOTAL_TARGET_S else 'missed'})"
+        f"{extra} |",
         "",
         "Timings are wall-clock medians (spread in the notes). The machine may be shared: "
         "each section gives the CPU other processes used meanwhile; figures taken under "

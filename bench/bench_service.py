@@ -276,7 +276,6 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
     steps = m1["ddfg_env_steps_total"] - m0["ddfg_env_steps_total"]
     updates = m1["ddfg_learner_updates_total"] - m0["ddfg_learner_updates_total"]
     own = (cpu1 - cpu0) / wall
-    # the rate moves by a round's 800 steps at every update round: show the spread too
     subs = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(marks, marks[1:])]
     note = (f"{k} actors x {cfg.run.envs_per_actor} envs, {wall:.0f} s window after "
             f"{warmup_s:.0f} s warm-up; {updates:.0f} gradient steps; the learner's own "

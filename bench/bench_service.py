@@ -64,7 +64,7 @@ def _record(name: str, rows: list) -> None:
         Path(d, name).write_text(json.dumps(rows))
 
 
-def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
+def timed_learner_main(cfg_dict: dict, resume: bool, progress=None) -> None:
     """``run_learner`` with a ``LearnerService`` that notes when each version is put and
     (every ``SOAK_SAMPLE_S``) its RSS, ingest queue length and pending episodes."""
     import torch
@@ -87,7 +87,8 @@ def timed_learner_main(cfg_dict: dict, resume: bool) -> None:
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
-        svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop)
+        svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop,
+                           progress=progress)
 
         def sample() -> None:
             t0 = time.monotonic()

@@ -63,6 +63,15 @@ def _check_learner_ports(cfg: C.Config) -> None:
 
 def cmd_train(args) -> int:
     cfg = _run_config(args, check=_check_learner_ports)
+    try:
+        return _train(cfg, args)
+    finally:
+        from ddfg.progress import run_summary
+
+        print(run_summary(cfg.run.dir), file=sys.stderr, flush=True)
+
+
+def _train(cfg: C.Config, args) -> int:
     mode = cfg.run.mode
     if mode == "local":
         import signal
@@ -95,6 +104,9 @@ def cmd_learner(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg = _run_config(args, check=check_ports)
+    from ddfg.lifecycle import set_title
+
+    set_title("learner", cfg.run.id)
     try:
         res = run_learner(cfg, resume=args.resume)
     except OSError as e:  # TransportError (cannot listen), metrics port taken meanwhile
@@ -119,6 +131,9 @@ def cmd_actor(args) -> int:
     if actor_id is None:
         actor_id = _actor_id_from_host()
     cfg.run.progress = False
+    from ddfg.lifecycle import set_title
+
+    set_title("actor", cfg.run.id, actor_id)
     try:
         run_actor(cfg, actor_id)
     except OSError as e:  # TransportError (unreachable), TimeoutError (no learner's weights)

@@ -43,6 +43,9 @@ class RunConfig:
     envs_per_actor: int = 16
     torch_threads: int = 1
     progress: bool = True
+    learner_restarts: int = 3
+    """processes mode: how often a learner killed by a signal is restarted from its
+    checkpoint (with backoff) before the run gives up; 0: never."""
     stagger_episodes: bool = True
     """Cut each actor env's first episode at a different length (a bootstrapped time-limit
     truncation), so episodes end spread over time instead of envs_per_actor at once."""
@@ -101,6 +104,13 @@ class AlgoConfig:
     epsilon_anneal_steps: int = 50_000
     target_update_episodes: int = 200
     reward_normalisation: bool = True
+    cp_root: bool = True
+    """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
+    scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
+    v_shared_rnn: bool = False
+    """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
+    under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
+    behind the paper's curves). false: V trains on detached states, its own optimiser."""
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the
@@ -144,7 +154,7 @@ ALGO_KEYS: dict[str, set[str]] = {
         "graph_policy", "max_order", "n_factors", "factor_fraction", "qtot_scaling",
         "hyper_condition", "hyper_hidden", "graph_embed", "lr_v", "lr_graph",
         "grad_clip_graph", "gae_lambda", "ppo_clip", "ppo_epochs", "entropy_coef",
-        "overlap_graph_update")},
+        "overlap_graph_update", "cp_root", "v_shared_rnn")},
     "cp_rank": _CG,
     "maxplus_iterations": {"ddfg", "dcg", "casec"},
     "maxplus_damping": {"ddfg", "dcg", "casec"},
@@ -424,6 +434,7 @@ def validate(cfg: Config) -> None:
     check(r.envs_per_actor >= 1, "run.envs_per_actor", "must be >= 1")
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
+    check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")
     check(e.n_agents >= 1, "env.n_agents", "must be >= 1")
@@ -491,12 +502,20 @@ def dump(cfg: Config) -> str:
 # Keys a resumed run may change without being "another config".
 RESUMABLE_KEYS = {
     "run.total_env_steps", "run.progress", "run.mode", "run.num_actors", "run.envs_per_actor",
-    "run.torch_threads", "run.stagger_episodes", "checkpoint.every_s", "eval.every_env_steps",
+    "run.torch_threads", "run.stagger_episodes", "run.learner_restarts", "checkpoint.every_s",
+    "eval.every_env_steps",
     "eval.episodes", "eval.graph", "eval.background",
     "metrics.port", "transport.listen", "transport.connect", "transport.user",
     "transport.password", "transport.dictionary_file", "transport.tls",
     "transport.connect_deadline_s", "checkpoint.keep_q_buffer",
 }
+
+
+def with_defaults(stored: dict) -> dict:
+    """A stored config (config.yaml, a checkpoint's) with the keys it predates filled in
+    with their defaults: a setting added later, at its default, is the old behaviour, so a
+    run made before it still resumes."""
+    return _merge(Config().to_dict(), stored)
 
 
 def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:

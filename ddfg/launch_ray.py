@@ -175,6 +175,9 @@ def _actor_entry(cfg_dict: dict, actor_id: int) -> None:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     cfg = C.from_dict(cfg_dict)
     cfg.run.progress = False
+    from ddfg.lifecycle import set_title
+
+    set_title("actor", cfg.run.id, actor_id)  # (Ray's own title names only the class)
     run_actor(cfg, actor_id, None)  # None: a new incarnation from the clock and pid
 
 
@@ -343,6 +346,8 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     Returns 0 when the step budget was reached, 130 when stopped by SIGINT/SIGTERM."""
     import torch
 
+    from ddfg.launch import close_line, initial_env_steps, progress_line
+    from ddfg.lifecycle import set_title
     from learner.service import LearnerService, learner_transport
 
     ray = _import_ray()
@@ -365,6 +370,8 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
     owned = not ray.is_initialized()  # else a caller's Ray session: leave it as it is
     actors: RayActors | None = None
+    bar = None
+    set_title("train", cfg.run.id)
     try:
         if owned:
             init_ray(cfg, address)
@@ -381,7 +388,9 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
         torch.set_num_threads(cfg.run.torch_threads)
         with learner_transport(cfg) as transport:
             transport.open()  # listen before the actors try to connect
-            svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop)
+            bar = progress_line(cfg, initial_env_steps(cfg, resume))
+            svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop,
+                                 progress=bar.update if bar is not None else None)
             actors = RayActors(cfg, endpoint, pin_node=pin)
             actors.start()
             log.info("ray: %d actors connect to %s (node %s)", cfg.run.num_actors, endpoint,
@@ -400,6 +409,7 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
         state["phase"] = "cleanup"
         if actors is not None:
             actors.stop(grace_s=0)  # idempotent; kills what a failed start left
+        close_line(bar, cfg)
         if owned:
             try:
                 ray.shutdown()  # disconnects; stops the instance if we started it

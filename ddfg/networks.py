@@ -99,10 +99,11 @@ class FactorHeads(nn.Module):
     """
 
     def __init__(self, hidden_dim: int, n_actions: int, max_order: int, rank: int = 1,
-                 out_gain: float = 0.01, *, symmetric: bool = False):
+                 out_gain: float = 0.01, *, symmetric: bool = False, root: bool = True):
+        """``root=False``: raw products of the slots (order-k payoffs start near gain^k)."""
         super().__init__()
         self.n_actions, self.rank, self.max_order = n_actions, rank, max_order
-        self.symmetric = symmetric
+        self.symmetric, self.root = symmetric, root
         self.heads = nn.ModuleList()
         for k in range(1, max_order + 1):
             lin = nn.Linear(k * hidden_dim, k * rank * n_actions)
@@ -127,7 +128,8 @@ class FactorHeads(nn.Module):
         return torch.cat([cp, rev], dim=-2) * half
 
     def _shape(self, out: Tensor, k: int) -> Tensor:
-        return signed_root(out.reshape(*out.shape[:-1], k, self.rank, self.n_actions), k)
+        out = out.reshape(*out.shape[:-1], k, self.rank, self.n_actions)
+        return signed_root(out, k) if self.root else out
 
     @staticmethod
     def dense(cp: Tensor) -> Tensor:

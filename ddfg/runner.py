@@ -52,7 +52,8 @@ def prepare_run(cfg: C.Config, *, resume: bool, config_file=None, overrides=None
     if overrides:
         merged = C._merge(merged, C.parse_overrides(list(overrides)))
     new = C.from_dict(merged)
-    changed = [k for k in C.config_diff(old, new.to_dict()) if k not in C.RESUMABLE_KEYS]
+    changed = [k for k in C.config_diff(C.with_defaults(old), new.to_dict())
+               if k not in C.RESUMABLE_KEYS]
     if changed:
         raise RunDirError(f"--resume with another config: {', '.join(changed)} differ from "
                           f"{stored}; start a new run.dir instead")
@@ -108,46 +109,38 @@ def train_local(cfg: C.Config, *, resume: bool = False, config_file=None, overri
     expected = expected_shapes(actor.policy)
     apply_weights(actor, decode_weights(loop.latest_weights, cfg.run.id, expected))
     sender = "actor/0"
-    bar = _progress(cfg, loop.learner.env_steps)
-    t0 = time.perf_counter()
+    from ddfg.launch import progress_line
+
+    bar = progress_line(cfg, loop.learner.env_steps, actors=1)
+    t0 = last_report = time.perf_counter()
     extra = {"actor_incarnation": incarnation}
     try:
         while True:
-            res = loop.maybe_eval()
-            if res is not None and bar is not None:
-                bar.set_postfix(test_return=f"{res['test_return_mean']:.1f}", refresh=False)
+            loop.maybe_eval()
+            if bar is not None and time.perf_counter() - last_report >= 0.5:
+                last_report = time.perf_counter()
+                lr = loop.learner
+                bar.update({"env_steps": lr.env_steps, "actors_alive": 1,
+                            "test_return": loop.last_eval.get("test_return_mean"),
+                            "policy_lag": 0})  # (one process: acts on the latest weights)
             if loop.done() or (max_wall_s is not None and time.perf_counter() - t0 > max_wall_s):
                 break
             for rec in actor.step():
                 channel.put_episode(episode_bytes(rec, cfg.run.id, sender))
-            before = loop.learner.env_steps
             for data in channel.drain():
                 loop.ingest.accept(data)
             loop.train()
             if channel.weights is not None:
                 apply_weights(actor, decode_weights(channel.weights, cfg.run.id, expected))
                 channel.weights = None
-            if bar is not None and loop.learner.env_steps > before:
-                bar.update(loop.learner.env_steps - before)
-                bar.set_postfix(eps_s=f"{loop.learner.episodes / max(loop.wall(), 1e-9):.2f}",
-                                refresh=False)
             loop.maybe_checkpoint(extra)
     finally:
         # Ctrl-C or an error: still leave a loadable checkpoint and the curve so far.
-        if bar is not None:
-            bar.close()
         loop.close(extra)
+        from ddfg.launch import close_line
+
+        close_line(bar, cfg)
     return loop.last_eval
-
-
-def _progress(cfg: C.Config, initial: int):
-    if not cfg.run.progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=cfg.run.total_env_steps, initial=initial, unit="step", dynamic_ncols=True,
-                desc=f"{cfg.algo.name}/{cfg.env.name}")
-
 
 
 def greedy_first_actions(checkpoint, seed: int = 0) -> tuple[int, ...]:

@@ -59,6 +59,7 @@ class Ingest:
         # + 1]; bounded, unlike a set of versions, and shows an actor stuck on old weights
         self.versions_by_actor: dict[int, list[int]] = {}
         self.lost = 0  # sequence gaps: episodes an actor sent that never arrived
+        self.recent_lags: collections.deque[int] = collections.deque(maxlen=64)  # progress
         self._last_log: dict[str, float] = {}
         # transport threads reject too (queue full, oversized): counts must not race
         self._lock = threading.Lock()
@@ -79,6 +80,7 @@ class Ingest:
         lag = self.learner.version - int(ep.weights_version)
         self.learner.insert(ep)
         self.accepted += 1
+        self.recent_lags.append(max(0, lag))
         self.by_actor[int(ep.actor_id)] += 1
         seen = self.versions_by_actor.setdefault(int(ep.actor_id), [int(ep.weights_version), 1])
         if seen[0] != int(ep.weights_version):

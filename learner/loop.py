@@ -33,7 +33,8 @@ def check_checkpoint_config(state: dict, cfg: C.Config, path) -> None:
     if state.get("format") != CHECKPOINT_FORMAT:
         raise ckpt.CheckpointError(f"checkpoint {path} has format {state.get('format')!r}, "
                                    f"expected {CHECKPOINT_FORMAT!r}")
-    diff = [k for k in C.config_diff(state["config"], cfg.to_dict()) if k not in C.RESUMABLE_KEYS]
+    diff = [k for k in C.config_diff(C.with_defaults(state["config"]), cfg.to_dict())
+            if k not in C.RESUMABLE_KEYS]
     if diff:
         raise ckpt.CheckpointError(f"checkpoint {path} was made with another config: "
                                    f"{', '.join(diff)} differ")

@@ -17,6 +17,9 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
+
+import numpy as np
 
 from ddfg import config as C
 from ddfg.launch import check_ports, metrics_addr
@@ -44,13 +47,17 @@ def learner_transport(cfg: C.Config) -> ZenohTransport:
 
 class LearnerService:
     def __init__(self, cfg: C.Config, *, resume: bool, transport=None,
-                 stop: threading.Event | None = None, stop_actors_on_interrupt: bool = True):
-        """``stop_actors_on_interrupt``: when ``stop`` ends the service before the budget,
-        tell the actors to stop too (Ray: the driver owns the run). Off for a standalone
-        ``ddfg learner``: a restarted learner (compose, a cluster) resumes the run, so its
-        actors only pause ("interrupted") and pick up its weights when it is back."""
+                 stop: threading.Event | None = None, stop_actors_on_interrupt: bool = True,
+                 progress: Callable[[dict], None] | None = None):
+        """``progress``: called about once a second with ``progress_report()`` (the
+        launcher's progress line). ``stop_actors_on_interrupt``: when ``stop`` ends the
+        service before the budget, tell the actors to stop too (Ray: the driver owns the
+        run). Off for a standalone ``ddfg learner``: a restarted learner (compose, a
+        cluster) resumes the run, so its actors only pause ("interrupted") and pick up its
+        weights when it is back."""
         self.cfg = cfg
         self.stop_actors_on_interrupt = stop_actors_on_interrupt
+        self.progress = progress
         self.stop = stop or threading.Event()
         self.metrics = LearnerMetrics()
         self.transport = transport if transport is not None else learner_transport(cfg)
@@ -136,6 +143,8 @@ class LearnerService:
                 if now - last_status >= 1.0:
                     last_status = now
                     self._status("running")
+                    if self.progress is not None:
+                        self.progress(self.progress_report())
         finally:
             # (no session, no goodbye: a put would retry opening it for the whole deadline)
             if serving and not (self.loop.done() or self.stop_actors_on_interrupt):
@@ -158,6 +167,16 @@ class LearnerService:
                 http[0].server_close()
         return self.loop.last_eval
 
+    def progress_report(self) -> dict:
+        """Counters, the last test return (None before the first evaluation), actors
+        alive and the median policy lag (versions) of the latest episodes."""
+        lr, lags = self.loop.learner, self.loop.ingest.recent_lags
+        with self._lock:
+            alive = len(self.actors)
+        return {"env_steps": lr.env_steps, "episodes": lr.episodes, "updates": lr.updates,
+                "version": lr.version, "test_return": self.loop.last_eval.get("test_return_mean"),
+                "actors_alive": alive, "policy_lag": float(np.median(lags)) if lags else None}
+
     def _status(self, state: str) -> None:
         lr = self.loop.learner
         msg = Status(run=self.run, sender="learner", env_steps=lr.env_steps,
@@ -168,7 +187,8 @@ class LearnerService:
             log.debug("status put failed: %s", e)
 
 
-def run_learner(cfg: C.Config, *, resume: bool) -> dict:
+def run_learner(cfg: C.Config, *, resume: bool,
+                progress: Callable[[dict], None] | None = None) -> dict:
     """Entry point of a learner process: SIGTERM/SIGINT stop it cleanly (checkpoint kept)."""
     import torch
 
@@ -180,5 +200,5 @@ def run_learner(cfg: C.Config, *, resume: bool) -> dict:
     check_ports(cfg)
     with learner_transport(cfg) as transport:
         svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop,
-                             stop_actors_on_interrupt=False)
+                             stop_actors_on_interrupt=False, progress=progress)
         return svc.serve()

@@ -55,7 +55,8 @@ class DDFGPolicy(Policy):
                             agent_id=a.agent_id, last_action=a.last_action)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order
-        self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank)
+        self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank,
+                                 root=a.cp_root)
         if self.kind == "full":
             self.register_buffer("fixed_adj", full_pairwise(N), persistent=False)
             self.n_factors = self.fixed_adj.shape[1]
@@ -155,8 +156,16 @@ class DDFG(Algorithm):
         for p in itertools.chain(self.target.parameters(), self.target_v.parameters()):
             p.requires_grad_(False)
         q_params = list(self.net.rnn.parameters()) + list(self.net.heads.parameters())
-        self.q_opt = torch.optim.Adam(q_params, lr=a.lr_q, eps=a.adam_eps)
-        self.v_opt = torch.optim.Adam(self.vheads.parameters(), lr=a.lr_v, eps=a.adam_eps)
+        self.v_shared = a.v_shared_rnn
+        if self.v_shared:  # one optimiser (each part at its lr), one clip over both
+            v_params = list(self.vheads.parameters())
+            self.q_opt = torch.optim.Adam([{"params": q_params, "lr": a.lr_q},
+                                           {"params": v_params, "lr": a.lr_v}], eps=a.adam_eps)
+            self.v_opt = None
+            q_params = q_params + v_params
+        else:
+            self.q_opt = torch.optim.Adam(q_params, lr=a.lr_q, eps=a.adam_eps)
+            self.v_opt = torch.optim.Adam(self.vheads.parameters(), lr=a.lr_v, eps=a.adam_eps)
         self.g_opt = None
         if self.net.graph is not None and self.net.kind == "learned":
             self.g_opt = torch.optim.Adam(self.net.graph.parameters(), lr=a.lr_graph,
@@ -207,16 +216,20 @@ class DDFG(Algorithm):
             y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
         td = q - y
         loss_q = masked_mean(td.pow(2), mask)
+        h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
+        v, _ = factor_v(self.vheads, h_v.reshape(G, N, H), groups, f.n_factors, f.scale)
+        loss_v = masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), mask)
         self.q_opt.zero_grad(set_to_none=True)
-        loss_q.backward()
+        if self.v_shared:
+            (loss_q + loss_v).backward()
+        else:
+            loss_q.backward()
         gn = nn.utils.clip_grad_norm_(self._q_params, a.grad_clip_q)
         self.q_opt.step()
-
-        v, _ = factor_v(self.vheads, h.detach().reshape(G, N, H), groups, f.n_factors, f.scale)
-        loss_v = masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), mask)
-        self.v_opt.zero_grad(set_to_none=True)
-        loss_v.backward()
-        self.v_opt.step()
+        if not self.v_shared:
+            self.v_opt.zero_grad(set_to_none=True)
+            loss_v.backward()
+            self.v_opt.step()
         return {"loss_q": loss_q.item(), "loss_v": loss_v.item(), "grad_norm_q": float(gn),
                 "q_taken_mean": masked_mean(q.detach(), mask).item()}
 
@@ -281,9 +294,10 @@ class DDFG(Algorithm):
         out = {
             "net": self.net.state_dict(), "vheads": self.vheads.state_dict(),
             "target": self.target.state_dict(), "target_v": self.target_v.state_dict(),
-            "q_opt": self.q_opt.state_dict(), "v_opt": self.v_opt.state_dict(),
-            "last_target_update": self.last_target_update,
+            "q_opt": self.q_opt.state_dict(), "last_target_update": self.last_target_update,
         }
+        if self.v_opt is not None:
+            out["v_opt"] = self.v_opt.state_dict()
         if self.g_opt is not None:
             out["g_opt"] = self.g_opt.state_dict()
         return out
@@ -294,7 +308,8 @@ class DDFG(Algorithm):
         self.target.load_state_dict(state["target"])
         self.target_v.load_state_dict(state["target_v"])
         self.q_opt.load_state_dict(state["q_opt"])
-        self.v_opt.load_state_dict(state["v_opt"])
+        if self.v_opt is not None:
+            self.v_opt.load_state_dict(state["v_opt"])
         if self.g_opt is not None:
             self.g_opt.load_state_dict(state["g_opt"])
         self.last_target_update = int(state["last_target_update"])

@@ -9,7 +9,8 @@ run:
   num_actors: 2
   envs_per_actor: 16
   torch_threads: 1           # learner threads in local mode
-  progress: true             # progress bar on stderr
+  progress: true             # the launcher's progress line on stderr (plain lines off a tty)
+  learner_restarts: 3        # processes mode: restarts of a learner killed by a signal
   stagger_episodes: true     # cut each env's first episode at a different length: a steady stream
 env:
   name: hopp
@@ -57,6 +58,8 @@ algo:
   epsilon_anneal_steps: 50000
   target_update_episodes: 200
   reward_normalisation: true
+  cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
+  v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)
   # family-specific (an error to change for another algo.name; see README)
   mixing_embed: 32           # qmix, cw_qmix, ow_qmix, qplex, qtran: mixer width

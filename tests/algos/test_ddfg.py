@@ -66,3 +66,44 @@ def test_fixed_graph_policies_have_no_graph_training(kind):
         assert algo.n_factors == 6  # C(4, 2) pairs
     if kind == "none":
         assert algo.n_factors == 0
+
+
+def test_v_shared_rnn_lets_the_v_loss_train_the_rnn_and_the_default_does_not():
+    """With ``algo.v_shared_rnn`` (the code behind the paper's curves) V's TD gradient
+    reaches the agent RNN; by default it does not. Zeroed factor heads give Q no gradient
+    into the RNN, so the RNN moves only where V's gradient flows into it."""
+    moved = {}
+    for shared in (False, True):
+        cfg = C.load_config(None, TINY_HOPP + [f"algo.v_shared_rnn={str(shared).lower()}"])
+        torch.manual_seed(0)
+        algo, batch = tiny_batch(cfg)
+        with torch.no_grad():
+            for p in algo.net.heads.parameters():
+                p.zero_()
+        before = [p.detach().clone() for p in algo.net.rnn.parameters()]
+        stats = algo.update(batch)
+        assert stats["loss_v"] > 0
+        moved[shared] = any(not torch.equal(a, b)
+                            for a, b in zip(before, algo.net.rnn.parameters()))
+        assert (algo.v_opt is None) == shared  # shared: one optimiser for Q and V
+    assert moved == {False: False, True: True}
+
+
+def test_cp_root_off_gives_raw_products():
+    """``algo.cp_root=false``: an order-k payoff is the plain product of its k slots (tiny
+    at the start: about gain^k), where the rooted head keeps it on one output's scale."""
+    from ddfg.networks import FactorHeads
+
+    torch.manual_seed(0)
+    h = torch.randn(4, 6, 16)
+    agents = torch.tensor([[0, 2, 5]]).expand(4, 1, 3)
+    raw = FactorHeads(16, 5, 3, root=False)
+    rooted = FactorHeads(16, 5, 3, root=True)
+    rooted.load_state_dict(raw.state_dict())
+    lin = raw.heads[2]
+    cat = h.gather(1, agents.reshape(4, 3, 1).expand(4, 3, 16)).reshape(4, 1, 48)
+    out = lin(cat).reshape(4, 1, 3, 1, 5)
+    assert torch.allclose(raw.cp_of(h, agents), out)
+    table_raw = FactorHeads.dense(raw.cp_of(h, agents))
+    table_root = FactorHeads.dense(rooted.cp_of(h, agents))
+    assert table_raw.abs().max() < 0.1 * table_root.abs().max()

@@ -64,6 +64,9 @@ class EnvConfig:
     obs_radius: int = 2
     capture_neighbourhood: int = 8
     catch_neighbourhood: int = 8
+    mask_occupied: bool = True
+    """HO-PP/PP: a move into an occupied cell is masked; false: only moves into walls are
+    (an occupied target makes the move fail, as in the paper's code)."""
     factory: str | None = None
     """For env.name=pettingzoo: "package.module:function" returning a ParallelEnv."""
     kwargs: dict = field(default_factory=dict)
@@ -88,10 +91,24 @@ class AlgoConfig:
     graph_embed: int = 32
     agent_id: bool = True
     last_action: bool = True
+    rnn_encoder: str = "fc"
+    """The agent network before the GRU: fc (Linear + ReLU) | fc2_ln (twice Linear + ReLU +
+    LayerNorm, the paper's code)."""
+    orthogonal_init: bool = False
+    """Orthogonal init of the agent network's weights (the paper's code)."""
+    act_on_raw_hidden: bool = False
+    """Actors act on the raw GRU state while training uses the LayerNorm'd one (a mismatch
+    in the paper's code, a setting to reproduce it)."""
     gamma: float = 0.98
     lr_q: float = 1e-3
     lr_v: float = 5e-4
     lr_graph: float = 1e-5
+    graph_init_gain: float = 0.0
+    """Learned graph policy: its logit layer's default init times this; 0 = exactly uniform
+    at the start (the paper's code: 0.01, near-uniform and state-dependent)."""
+    graph_train_start: int = 0
+    """Env steps before the graph policy's first update (the paper's code never trains it
+    on HO-PP: a start beyond the budget does the same)."""
     adam_eps: float = 1e-5
     grad_clip_q: float = 10.0
     grad_clip_graph: float = 0.5
@@ -104,6 +121,13 @@ class AlgoConfig:
     epsilon_anneal_steps: int = 50_000
     target_update_episodes: int = 200
     reward_normalisation: bool = True
+    reward_norm_mode: str = "running_scale"
+    """With reward_normalisation: running_scale divides by the std of every reward seen
+    since the start (a scale keeps the optimum); replay_standardise uses (r - mean) / std
+    over the steps now in the Q replay, recomputed at every sample (the paper's code)."""
+    time_limit_terminal: bool = False
+    """Count an episode cut by the env's step limit as terminal in the TD targets (the
+    paper's code); false: bootstrap through the truncation."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -154,7 +178,8 @@ ALGO_KEYS: dict[str, set[str]] = {
         "graph_policy", "max_order", "n_factors", "factor_fraction", "qtot_scaling",
         "hyper_condition", "hyper_hidden", "graph_embed", "lr_v", "lr_graph",
         "grad_clip_graph", "gae_lambda", "ppo_clip", "ppo_epochs", "entropy_coef",
-        "overlap_graph_update", "cp_root", "v_shared_rnn")},
+        "overlap_graph_update", "cp_root", "v_shared_rnn", "graph_init_gain",
+        "graph_train_start")},
     "cp_rank": _CG,
     "maxplus_iterations": {"ddfg", "dcg", "casec"},
     "maxplus_damping": {"ddfg", "dcg", "casec"},
@@ -180,6 +205,9 @@ class ReplayConfig:
     batch_episodes: int = 8
     update_every_episodes: int = 4
     updates_per_round: int = 4
+    warmup_episodes: int = 0
+    """No update before the Q replay holds this many episodes (the paper's code: 32, acted
+    by epsilon 1 at the start anyway); 0: from batch_episodes on."""
 
 
 @dataclass
@@ -188,7 +216,8 @@ class EvalConfig:
     episodes: int = 10
     graph: str = "sample"
     """Evaluation graph: sample (draw as in training) | most_probable (each factor's most
-    probable set) | mode (support of its most probable count vector). See README."""
+    probable set) | mode (support of its most probable count vector) | topk (each factor's
+    Dmax most probable agents, ties at random: the paper's code). See README."""
     background: bool = True
     """Evaluate in a thread beside training, on the weights of the moment it was due."""
 
@@ -250,8 +279,10 @@ _CHOICES = {
     "algo.graph_policy": ("learned", "random", "full", "none"),
     "algo.qtot_scaling": ("mean", "sum"),
     "algo.hyper_condition": ("state", "obs_embed"),
+    "algo.reward_norm_mode": ("running_scale", "replay_standardise"),
+    "algo.rnn_encoder": ("fc", "fc2_ln"),
     "algo.sopcg_graph": ("tree", "matching"),
-    "eval.graph": ("most_probable", "mode", "sample"),
+    "eval.graph": ("most_probable", "mode", "sample", "topk"),
     "env.capture_neighbourhood": (4, 8),
     "env.catch_neighbourhood": (4, 8),
 }
@@ -435,6 +466,9 @@ def validate(cfg: Config) -> None:
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
     check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
+    check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
+    check(a.graph_init_gain >= 0, "algo.graph_init_gain", "must be >= 0")
+    check(a.graph_train_start >= 0, "algo.graph_train_start", "must be >= 0")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")
     check(e.n_agents >= 1, "env.n_agents", "must be >= 1")

@@ -36,6 +36,7 @@ __all__ = [
     "mode_sets",
     "most_probable_sets",
     "sample_factor_graph",
+    "top_agents",
     "set_log_prob",
     "set_log_prob_inclusion_exclusion",
 ]
@@ -287,6 +288,27 @@ def most_probable_sets(probs: Tensor, max_order: int) -> Tensor:
     return membership.to(device)[choice].transpose(1, 2).contiguous()
 
 
+def top_agents(probs: Tensor, max_order: int, generator: torch.Generator | None = None) -> Tensor:
+    """Greedy graph of the paper's code: each factor's ``max_order`` most probable agents
+    (always min(Dmax, alive) distinct agents, unlike the most probable *set*).
+
+    probs: Tensor[B, N, M] -> BoolTensor[B, N, M]. Exact ties (e.g. a uniform policy) are
+    broken at random (``generator``), so a uniform policy gives uniformly random sets, not
+    the same lowest-index agents for every factor; zero-probability agents are never
+    taken. Not differentiable.
+    """
+    if probs.dim() != 3:
+        raise ValueError(f"probs must be [B, N, M], got shape {tuple(probs.shape)}")
+    p = probs.detach().double()
+    jitter = torch.rand(p.shape, dtype=torch.float64, generator=generator, device=p.device)
+    keys = torch.where(p > 0, p + 1e-12 * jitter, torch.full_like(p, -1.0))
+    k = min(max_order, p.shape[1])
+    top = keys.topk(k, dim=1).indices  # [B, k, M]
+    adj = torch.zeros(p.shape, dtype=torch.bool, device=p.device)
+    adj.scatter_(1, top, True)
+    return adj & (p > 0)
+
+
 def mode_sets(probs: Tensor, max_order: int) -> Tensor:
     """Greedy graph: the support of each factor's most probable count vector (the mode of
     its Dmax-draw multinomial).
@@ -391,6 +413,8 @@ class GraphPolicy(nn.Module):
     the output layer has moved.
     ``kind="random"``: uniform over alive agents, no trainable parameters (paper ablation).
 
+    ``init_gain``: the output layer's default init times this (0: exactly uniform at first).
+
     Hidden states are the Q network's GRU states; the graph policy never trains the RNN
     (``hidden`` is detached inside ``forward``).
     """
@@ -405,6 +429,7 @@ class GraphPolicy(nn.Module):
         hyper_hidden: int = 64,
         embed_dim: int = 32,
         kind: str = "learned",
+        init_gain: float = 0.0,
     ) -> None:
         super().__init__()
         if kind not in GRAPH_POLICY_KINDS:
@@ -427,9 +452,12 @@ class GraphPolicy(nn.Module):
                 nn.Linear(cond_dim, hyper_hidden), nn.ReLU(), nn.Linear(hyper_hidden, embed_dim)
             )
             self.action = nn.Linear(embed_dim, n_factors)
-            # Zero logits: the initial policy is uniform over (alive) agents for every factor.
-            nn.init.zeros_(self.action.weight)
-            nn.init.zeros_(self.action.bias)
+            # init_gain 0: zero logits, the initial policy is exactly uniform over (alive)
+            # agents for every factor; > 0: PyTorch's init scaled by it (the paper's code:
+            # 0.01, near-uniform probabilities that differ a little per state and factor)
+            with torch.no_grad():
+                self.action.weight.mul_(init_gain)
+                self.action.bias.mul_(init_gain)
 
     def forward(self, hidden: Tensor, cond: Tensor, alive: Tensor | None = None) -> Tensor:
         """hidden: Tensor[B, N, H]; cond: Tensor[B, C]; alive: BoolTensor[B, N] or None.

@@ -8,23 +8,54 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+RNN_ENCODERS = ("fc", "fc2_ln")
+
 
 class AgentRNN(nn.Module):
-    """One GRU shared by all agents: h_t^i = GRU(h_{t-1}^i, [o_t^i, u_{t-1}^i, id_i]).
+    """One GRU shared by all agents: h_t^i = GRU(h_{t-1}^i, enc([o_t^i, u_{t-1}^i, id_i])),
+    then LayerNorm.
 
+    ``encoder``: ``fc`` (Linear + ReLU) or ``fc2_ln`` (twice Linear + ReLU + LayerNorm, the
+    paper's code). ``orthogonal``: orthogonal init of the Linear and GRU weights (zero
+    biases). ``act_on_raw``: ``step`` hands the actors the raw GRU state where training uses
+    the LayerNorm'd one (a mismatch in the paper's code, kept as a setting to reproduce it).
     ``forward`` runs whole sequences (learner); ``step`` one step (actors). Both use the same
     ``nn.GRU`` so actors and learner compute identical hidden states.
     """
 
     def __init__(self, obs_dim: int, n_agents: int, n_actions: int, hidden_dim: int = 64, *,
-                 agent_id: bool = True, last_action: bool = True):
+                 agent_id: bool = True, last_action: bool = True, encoder: str = "fc",
+                 orthogonal: bool = False, act_on_raw: bool = False):
         super().__init__()
+        if encoder not in RNN_ENCODERS:
+            raise ValueError(f"encoder {encoder!r}: expected one of {RNN_ENCODERS}")
         self.n_agents, self.n_actions, self.hidden_dim = n_agents, n_actions, hidden_dim
-        self.agent_id, self.last_action = agent_id, last_action
+        self.agent_id, self.last_action, self.act_on_raw = agent_id, last_action, act_on_raw
         in_dim = obs_dim + (n_actions if last_action else 0) + (n_agents if agent_id else 0)
         self.fc = nn.Linear(in_dim, hidden_dim)
+        self.enc2 = None
+        if encoder == "fc2_ln":
+            self.enc2 = nn.Sequential(nn.LayerNorm(hidden_dim), nn.Linear(hidden_dim, hidden_dim),
+                                      nn.ReLU(), nn.LayerNorm(hidden_dim))
         self.gru = nn.GRU(hidden_dim, hidden_dim)
         self.norm = nn.LayerNorm(hidden_dim)
+        if orthogonal:
+            for name, p in self.named_parameters():
+                if p.dim() >= 2:
+                    nn.init.orthogonal_(p)
+                elif "bias" in name:
+                    nn.init.zeros_(p)
+
+    @classmethod
+    def of(cls, a, spec) -> AgentRNN:
+        """From an ``AlgoConfig`` and an ``EnvSpec``."""
+        return cls(spec.obs_dim, spec.n_agents, spec.n_actions, a.hidden_dim,
+                   agent_id=a.agent_id, last_action=a.last_action, encoder=a.rnn_encoder,
+                   orthogonal=a.orthogonal_init, act_on_raw=a.act_on_raw_hidden)
+
+    def encode(self, x: Tensor) -> Tensor:
+        x = torch.relu(self.fc(x))
+        return x if self.enc2 is None else self.enc2(x)
 
     def inputs(self, obs: Tensor, prev_actions: Tensor) -> Tensor:
         """obs [..., N, O] (any dtype), prev_actions [..., N] long (-1 = none) -> [..., N, in]."""
@@ -43,18 +74,19 @@ class AgentRNN(nn.Module):
     def forward(self, obs: Tensor, prev_actions: Tensor) -> Tensor:
         """obs [B, T, N, O], prev_actions [B, T, N] -> normalised hidden [B, T, N, H]."""
         B, T, N = prev_actions.shape
-        x = torch.relu(self.fc(self.inputs(obs, prev_actions)))
+        x = self.encode(self.inputs(obs, prev_actions))
         x = x.permute(1, 0, 2, 3).reshape(T, B * N, -1)
         y, _ = self.gru(x)
         return self.norm(y.reshape(T, B, N, -1).permute(1, 0, 2, 3))
 
     def step(self, obs: Tensor, prev_actions: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
-        """obs [B, N, O], prev_actions [B, N], h [B, N, H] raw GRU state -> (normed, new raw)."""
+        """obs [B, N, O], prev_actions [B, N], h [B, N, H] raw GRU state -> (normed, new raw)
+        (with ``act_on_raw``: (raw, new raw))."""
         B, N = prev_actions.shape
-        x = torch.relu(self.fc(self.inputs(obs, prev_actions))).reshape(1, B * N, -1)
+        x = self.encode(self.inputs(obs, prev_actions)).reshape(1, B * N, -1)
         _, h_new = self.gru(x, h.reshape(1, B * N, -1))
         h_new = h_new.reshape(B, N, -1)
-        return self.norm(h_new), h_new
+        return (h_new if self.act_on_raw else self.norm(h_new)), h_new
 
     def initial_state(self, batch: int) -> Tensor:
         return torch.zeros(batch, self.n_agents, self.hidden_dim)

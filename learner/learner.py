@@ -27,12 +27,16 @@ class Learner:
         self.algo = build(cfg, spec)
         M = self.algo.n_factors
         rp = cfg.replay
+        a = cfg.algo
+        norm = (None if not a.reward_normalisation else
+                "standardise" if a.reward_norm_mode == "replay_standardise" else "scale")
         self.q_replay = EpisodeReplay(rp.q_episodes, spec, M, seed=cfg.run.seed,
-                                      reward_normalisation=cfg.algo.reward_normalisation)
+                                      reward_normalisation=norm,
+                                      time_limit_terminal=a.time_limit_terminal)
         self.graph_buffer = None
         if self.algo.uses_graph_buffer:
             self.graph_buffer = EpisodeReplay(rp.graph_episodes, spec, M, store_logp=True,
-                                              reward_normalisation=False)
+                                              time_limit_terminal=a.time_limit_terminal)
         self.env_steps = 0
         self.episodes = 0
         self.updates = 0  # gradient steps
@@ -59,7 +63,8 @@ class Learner:
 
     def ready(self) -> bool:
         rp = self.cfg.replay
-        return self.pending >= rp.update_every_episodes and len(self.q_replay) >= rp.batch_episodes
+        return (self.pending >= rp.update_every_episodes
+                and len(self.q_replay) >= max(rp.batch_episodes, rp.warmup_episodes))
 
     # --- training ---
 
@@ -69,7 +74,8 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
-        if self.graph_buffer is not None and len(self.graph_buffer) > 0:
+        if (self.graph_buffer is not None and len(self.graph_buffer) > 0
+                and self.algo.graph_active(self.env_steps)):
             job = self.algo.graph_job(self.graph_buffer.latest())
             if self.algo.concurrent_graph_job:
                 # the job reads a snapshot: run it on the second core beside the Q steps

@@ -19,10 +19,21 @@ class EpisodeReplay:
     """Ring buffer of whole episodes; ``sample`` pads a batch to its longest episode."""
 
     def __init__(self, capacity: int, spec: EnvSpec, n_factors: int, *, store_logp: bool = False,
-                 reward_normalisation: bool = False, seed: int = 0):
+                 reward_normalisation: str | bool | None = None,
+                 time_limit_terminal: bool = False, seed: int = 0):
+        """``reward_normalisation``: None/False (raw rewards), ``"scale"`` (True: divide by
+        the std of every reward inserted since the start) or ``"standardise"`` ((r - mean)
+        / std over the steps stored now). ``time_limit_terminal``: an episode of the env's
+        full length that did not terminate is marked terminal at its last step."""
         C, L, N = capacity, spec.episode_limit, spec.n_agents
         self.capacity, self.spec, self.n_factors = capacity, spec, n_factors
-        self.store_logp, self.reward_normalisation = store_logp, reward_normalisation
+        if reward_normalisation is True:
+            reward_normalisation = "scale"
+        if reward_normalisation not in (None, False, "scale", "standardise"):
+            raise ValueError(f"reward_normalisation={reward_normalisation!r}: expected None, "
+                             "'scale' or 'standardise'")
+        self.store_logp, self.reward_normalisation = store_logp, reward_normalisation or None
+        self.time_limit_terminal = time_limit_terminal
         self.adj_bytes = (N * n_factors + 7) // 8
         act_dtype = np.uint8 if spec.n_actions < 256 else np.int16
         self.obs = np.zeros((C, L + 1, N, spec.obs_dim), dtype=spec.obs_dtype)
@@ -39,6 +50,9 @@ class EpisodeReplay:
         self.size, self.pos, self.inserted = 0, 0, 0
         # running reward moments (for normalisation by the std: a scale keeps the optimum)
         self.r_count, self.r_mean, self.r_m2 = 0, 0.0, 0.0
+        # per-slot sums of r and r^2 (float64): the moments of what is stored now
+        self.r_sum = np.zeros(C, dtype=np.float64)
+        self.r_sq = np.zeros(C, dtype=np.float64)
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
@@ -66,7 +80,9 @@ class EpisodeReplay:
             self.logp[i, : T + 1] = ep.graph_logp
         self.lengths[i], self.terminated[i] = T, bool(ep.terminated)
         self.version[i] = int(getattr(ep, "weights_version", 0))
-        self._update_moments(np.asarray(ep.rewards, dtype=np.float64))
+        r64 = np.asarray(ep.rewards, dtype=np.float64)
+        self._update_moments(r64)
+        self.r_sum[i], self.r_sq[i] = r64.sum(), (r64 * r64).sum()
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.inserted += 1
@@ -81,10 +97,28 @@ class EpisodeReplay:
         self.r_count = tot
 
     def reward_scale(self) -> float:
-        if not self.reward_normalisation or self.r_count < 2:
+        """The running-std scale (``"scale"``); 1 otherwise."""
+        if self.reward_normalisation != "scale" or self.r_count < 2:
             return 1.0
         std = (self.r_m2 / (self.r_count - 1)) ** 0.5
         return 1.0 / std if std > 1e-6 else 1.0
+
+    def stored_moments(self) -> tuple[float, float]:
+        """(mean, std) of the rewards of the valid steps stored now (std 1 if degenerate)."""
+        n = int(self.lengths[: self.size].sum())
+        if n < 2:
+            return 0.0, 1.0
+        mean = float(self.r_sum[: self.size].sum()) / n
+        var = max(0.0, float(self.r_sq[: self.size].sum()) / n - mean * mean)
+        std = var**0.5
+        return mean, (std if std > 1e-6 else 1.0)
+
+    def _rewards(self, idx: np.ndarray, T: int) -> np.ndarray:
+        r = self.rewards[idx, :T]
+        if self.reward_normalisation == "standardise":
+            mean, std = self.stored_moments()
+            return ((r - np.float32(mean)) / np.float32(std)).astype(np.float32)
+        return r * np.float32(self.reward_scale())
 
     def sample(self, n: int) -> dict[str, torch.Tensor]:
         """n episodes uniformly (with replacement only if fewer are stored)."""
@@ -114,6 +148,9 @@ class EpisodeReplay:
         # max-plus sees a well-formed graph; their results are masked out of every loss.
         pad = np.arange(T + 1)[None, :] > lens[:, None]
         avail[pad] = True
+        term = self.terminated[idx]
+        if self.time_limit_terminal:
+            term = term | (lens >= self.spec.episode_limit)
         bits = np.unpackbits(self.adj[idx, : T + 1], axis=-1, count=N * M)
         out = {
             "obs": torch.from_numpy(self.obs[idx, : T + 1]),
@@ -121,8 +158,9 @@ class EpisodeReplay:
             "avail": torch.from_numpy(avail),
             "alive": torch.from_numpy(self.alive[idx, : T + 1].astype(bool)),
             "actions": torch.from_numpy(self.actions[idx, :T].astype(np.int64)),
-            "rewards": torch.from_numpy(self.rewards[idx, :T] * np.float32(self.reward_scale())),
-            "terminated": torch.from_numpy(last & self.terminated[idx, None]),
+            # padding steps are masked out of every loss: their (shifted) values do not count
+            "rewards": torch.from_numpy(self._rewards(idx, T)),
+            "terminated": torch.from_numpy(last & term[:, None]),
             "mask": torch.from_numpy(mask),
             "adjacency": torch.from_numpy(bits.reshape(len(idx), T + 1, N, M).astype(bool)),
             "lengths": torch.from_numpy(lens.astype(np.int64)),
@@ -134,7 +172,7 @@ class EpisodeReplay:
     # --- checkpointing (plain tensors and numbers only: loads with weights_only=True) ---
 
     _ARRAYS = ("obs", "state", "avail", "alive", "actions", "rewards", "adj", "logp", "lengths",
-               "terminated", "version")
+               "terminated", "version", "r_sum", "r_sq")
 
     def state_dict(self) -> dict:
         n = self.size
@@ -152,6 +190,10 @@ class EpisodeReplay:
                 src = s[k].numpy()
                 getattr(self, k)[:n] = src[len(src) - n:]
         self.size, self.pos = n, n % self.capacity
+        if "r_sum" not in s:  # a checkpoint from before the per-slot sums
+            valid = np.arange(self.rewards.shape[1])[None, :] < self.lengths[:n, None]
+            r = np.where(valid, self.rewards[:n].astype(np.float64), 0.0)
+            self.r_sum[:n], self.r_sq[:n] = r.sum(1), (r * r).sum(1)
         self.inserted = int(s["inserted"])
         self.r_count = int(s["r_count"])
         self.r_mean, self.r_m2 = float(s["r_mean"]), float(s["r_m2"])

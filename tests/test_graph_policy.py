@@ -23,6 +23,7 @@ from ddfg.graph_policy import (
     sample_factor_graph,
     set_log_prob,
     set_log_prob_inclusion_exclusion,
+    top_agents,
 )
 
 # ----------------------------------------------------------------------------- references
@@ -375,3 +376,49 @@ def test_graph_policy_random_kind_and_unknown_kind():
     torch.testing.assert_close(probs[1], torch.full((5, 7), 0.2))
     with pytest.raises(ValueError, match="learned, random"):
         GraphPolicy(5, 7, 8, 6, kind="attention")
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 7), dmax=st.integers(1, 4), seed=st.integers(0, 10_000))
+def test_top_agents_are_each_factors_dmax_most_probable_agents(n, dmax, seed):
+    """Brute force: a factor's agents are exactly the min(Dmax, #positive) agents of
+    highest probability (no positive agent outside is more probable than one inside);
+    zero-probability agents never enter."""
+    g = torch.Generator().manual_seed(seed)
+    probs = torch.rand(3, n, 4, generator=g, dtype=torch.float64)
+    probs[probs < 0.2] = 0.0
+    probs[:, 0] += 1e-3  # every factor has a positive agent
+    probs = probs / probs.sum(1, keepdim=True)
+    adj = top_agents(probs, dmax, generator=g)
+    for b in range(3):
+        for j in range(4):
+            p = probs[b, :, j]
+            inside = adj[b, :, j]
+            assert int(inside.sum()) == min(dmax, int((p > 0).sum()))
+            assert (p[inside] > 0).all()
+            out = p[~inside & (p > 0)]
+            if out.numel() and inside.any():
+                assert out.max() <= p[inside].min()
+
+
+def test_top_agents_break_uniform_ties_at_random():
+    """A uniform policy (algo.graph_policy=random) with eval.graph=topk gives Dmax distinct
+    agents per factor, spread over the agents (not always {0, 1, 2})."""
+    probs = torch.full((50, 9, 25), 1 / 9)
+    adj = top_agents(probs, 3, generator=torch.Generator().manual_seed(0))
+    assert (adj.sum(1) == 3).all()
+    sets = {tuple(adj[b, :, j].nonzero().squeeze(-1).tolist())
+            for b in range(50) for j in range(25)}
+    assert len(sets) > 70  # of C(9, 3) = 84
+    share = adj.float().mean((0, 2))
+    assert (share - 1 / 3).abs().max() < 0.05
+
+
+def test_graph_init_gain_gives_near_uniform_state_dependent_probs():
+    torch.manual_seed(0)
+    hidden, cond, _ = _policy_inputs()
+    exact = GraphPolicy(5, 7, 8, 6)(hidden, cond)
+    torch.testing.assert_close(exact, torch.full_like(exact, 0.2))
+    near = GraphPolicy(5, 7, 8, 6, init_gain=0.01)(hidden, cond)
+    assert (near - 0.2).abs().max() < 0.01 and not torch.equal(near, exact)
+    assert not torch.allclose(near[2], near[3], atol=0, rtol=0)

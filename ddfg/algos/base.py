@@ -102,6 +102,10 @@ class Algorithm:
     # second thread while the round's ``update`` steps run.
     concurrent_graph_job: bool = False
 
+    def graph_active(self, env_steps: int) -> bool:
+        """Whether the graph policy trains at this env-step count (with a graph buffer)."""
+        return True
+
     def graph_job(self, batch: dict[str, Tensor]) -> Callable[[], dict[str, float]]:
         """The graph-policy update of one round as a job (default: ``graph_update`` on the
         live networks, which the learner then runs after the round's Q steps)."""

@@ -41,8 +41,7 @@ class PairwisePolicy(Policy):
         a = cfg.algo
         self.n_agents = spec.n_agents
         self.iterations, self.damping = a.maxplus_iterations, a.maxplus_damping
-        self.rnn = AgentRNN(spec.obs_dim, spec.n_agents, spec.n_actions, a.hidden_dim,
-                            agent_id=a.agent_id, last_action=a.last_action)
+        self.rnn = AgentRNN.of(a, spec)
         self.heads = FactorHeads(a.hidden_dim, spec.n_actions, 2, a.cp_rank, symmetric=True)
 
     def initial_state(self, batch: int) -> Tensor:

@@ -26,6 +26,7 @@ from ddfg.graph_policy import (
     most_probable_sets,
     sample_factor_graph,
     set_log_prob,
+    top_agents,
 )
 from ddfg.maxplus import max_plus
 from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
@@ -51,8 +52,7 @@ class DDFGPolicy(Policy):
         self.iterations, self.damping = a.maxplus_iterations, a.maxplus_damping
         self.hyper_condition = a.hyper_condition
         self.eval_graph = cfg.eval.graph
-        self.rnn = AgentRNN(spec.obs_dim, N, spec.n_actions, a.hidden_dim,
-                            agent_id=a.agent_id, last_action=a.last_action)
+        self.rnn = AgentRNN.of(a, spec)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order
         self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank,
@@ -69,7 +69,7 @@ class DDFGPolicy(Policy):
             cond_dim = spec.state_dim if a.hyper_condition == "state" else N * a.hidden_dim
             self.graph = GraphPolicy(N, self.n_factors, a.hidden_dim, cond_dim,
                                      hyper_hidden=a.hyper_hidden, embed_dim=a.graph_embed,
-                                     kind=self.kind)
+                                     kind=self.kind, init_gain=a.graph_init_gain)
 
     def initial_state(self, batch: int) -> Tensor:
         return self.rnn.initial_state(batch)
@@ -97,6 +97,8 @@ class DDFGPolicy(Policy):
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":
             adj = mode_sets(probs, self.max_order)
+        elif greedy and self.eval_graph == "topk":
+            adj = top_agents(probs, self.max_order, generator=generator)
         else:
             adj = sample_factor_graph(probs, self.max_order, generator=generator)
         return adj, set_log_prob(probs, adj, self.max_order)
@@ -232,6 +234,9 @@ class DDFG(Algorithm):
             self.v_opt.step()
         return {"loss_q": loss_q.item(), "loss_v": loss_v.item(), "grad_norm_q": float(gn),
                 "q_taken_mean": masked_mean(q.detach(), mask).item()}
+
+    def graph_active(self, env_steps: int) -> bool:
+        return self.g_opt is not None and env_steps >= self.cfg.algo.graph_train_start
 
     @property
     def concurrent_graph_job(self) -> bool:

@@ -73,8 +73,7 @@ class MADDPGPolicy(Policy):
         super().__init__()
         a = cfg.algo
         self.n_actions, self.temperature = spec.n_actions, a.gumbel_temperature
-        self.rnn = AgentRNN(spec.obs_dim, spec.n_agents, spec.n_actions, a.hidden_dim,
-                            agent_id=a.agent_id, last_action=a.last_action)
+        self.rnn = AgentRNN.of(a, spec)
         self.head = nn.Linear(a.hidden_dim, spec.n_actions)
         # near-uniform initial policy (the lineage's output gain 0.01)
         nn.init.orthogonal_(self.head.weight, gain=0.01)

@@ -60,8 +60,7 @@ class AgentQPolicy(Policy):
     def __init__(self, cfg, spec):
         super().__init__()
         a = cfg.algo
-        self.rnn = AgentRNN(spec.obs_dim, spec.n_agents, spec.n_actions, a.hidden_dim,
-                            agent_id=a.agent_id, last_action=a.last_action)
+        self.rnn = AgentRNN.of(a, spec)
         # rank 1: the families that read algo.cp_rank are the coordination-graph ones
         self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order=1, rank=1)
 

@@ -43,8 +43,9 @@ def _adjacent(dr, dc, neighbourhood):
 
 
 @njit(cache=True)
-def _write_outputs(b, grid, apos, radius, catch_nb, obs, state, avail):
-    """Fill obs[b] [N, obs_dim], state[b] [2*G*G], avail[b] [N, 6] from grid[b] [G, G]."""
+def _write_outputs(b, grid, apos, radius, catch_nb, mask_occ, obs, state, avail):
+    """Fill obs[b] [N, obs_dim], state[b] [2*G*G], avail[b] [N, 6] from grid[b] [G, G].
+    ``mask_occ``: a move into an occupied cell is masked (else only walls are)."""
     g = grid.shape[1]
     n = apos.shape[1]
     w = 2 * radius + 1
@@ -69,7 +70,8 @@ def _write_outputs(b, grid, apos, radius, catch_nb, obs, state, avail):
         for a in range(4):
             r = r0 + _DR[a]
             c = c0 + _DC[a]
-            avail[b, i, a] = 0 <= r < g and 0 <= c < g and grid[b, r, c] == EMPTY
+            inside = 0 <= r < g and 0 <= c < g
+            avail[b, i, a] = inside and (not mask_occ or grid[b, r, c] == EMPTY)
         avail[b, i, STAY] = 1
         can_catch = False
         for dr in range(-1, 2):
@@ -88,7 +90,8 @@ def _write_outputs(b, grid, apos, radius, catch_nb, obs, state, avail):
 
 @njit(cache=True)
 def _reset_kernel(
-    mask, cells, grid, apos, ppos, palive, t, done, radius, catch_nb, obs, state, avail
+    mask, cells, grid, apos, ppos, palive, t, done, radius, catch_nb, mask_occ, obs, state,
+    avail
 ):
     """Place env b (where mask[b]) from cells[b] [N+P] (flat cell indices, agents first)."""
     n = apos.shape[1]
@@ -109,7 +112,7 @@ def _reset_kernel(
             palive[b, k] = True
         t[b] = 0
         done[b] = False
-        _write_outputs(b, grid, apos, radius, catch_nb, obs, state, avail)
+        _write_outputs(b, grid, apos, radius, catch_nb, mask_occ, obs, state, avail)
 
 
 @njit(cache=True)
@@ -139,6 +142,7 @@ def _step_kernel(
     n_catchers,
     capture_nb,
     catch_nb,
+    mask_occ,
     penalty,
     time_penalty,
     capture_reward,
@@ -243,7 +247,7 @@ def _step_kernel(
         truncated[b] = any_alive and t[b] >= max_steps
         done[b] = terminated[b] or truncated[b]
         reward[b] = r_sum
-        _write_outputs(b, grid, apos, radius, catch_nb, obs, state, avail)
+        _write_outputs(b, grid, apos, radius, catch_nb, mask_occ, obs, state, avail)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -282,6 +286,7 @@ class BatchHOPredatorPrey:
         obs_radius: int = 2,
         capture_neighbourhood: int = 8,
         catch_neighbourhood: int = 8,
+        mask_occupied: bool = True,
         invalid_action: str = "stay",
     ):
         validate_settings(
@@ -295,6 +300,7 @@ class BatchHOPredatorPrey:
             obs_radius=obs_radius,
             capture_neighbourhood=capture_neighbourhood,
             catch_neighbourhood=catch_neighbourhood,
+            mask_occupied=mask_occupied,
             invalid_action=invalid_action,
         )
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
@@ -310,6 +316,7 @@ class BatchHOPredatorPrey:
         self.obs_radius = int(obs_radius)
         self.capture_neighbourhood = int(capture_neighbourhood)
         self.catch_neighbourhood = int(catch_neighbourhood)
+        self.mask_occupied = bool(mask_occupied)
         self.invalid_action = invalid_action
         self.obs_dim = 2 * (2 * self.obs_radius + 1) ** 2
         self.state_dim = 2 * g * g
@@ -398,6 +405,7 @@ class BatchHOPredatorPrey:
             self._done,
             self.obs_radius,
             self.catch_neighbourhood,
+            self.mask_occupied,
             self._obs,
             self._state,
             self._avail,
@@ -478,6 +486,7 @@ class BatchHOPredatorPrey:
             self.n_catchers,
             self.capture_neighbourhood,
             self.catch_neighbourhood,
+            self.mask_occupied,
             self.penalty,
             self.time_penalty,
             CAPTURE_REWARD,

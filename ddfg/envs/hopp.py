@@ -12,7 +12,8 @@ Rules, in the order a step applies them (positions are ``(row, col)``, row 0 at 
    ``penalty`` once for that prey. One agent may count for several prey. Captured prey leave
    the grid before anything moves.
 2. Agents choosing a move go one at a time in a random order; a move into a wall, an agent or
-   a live prey fails (the agent stays).
+   a live prey fails (the agent stays). Such moves are masked (``mask_occupied=False``:
+   only moves into walls are, as in the paper's code).
 3. Each live prey, in index order, moves to a uniformly random free orthogonal cell.
 4. ``time_penalty`` is added every step. All agents receive the same team reward.
 
@@ -69,6 +70,7 @@ def validate_settings(
     obs_radius,
     capture_neighbourhood,
     catch_neighbourhood,
+    mask_occupied=True,
     invalid_action="stay",
 ) -> None:
     """Raise ValueError naming the first bad setting. Shared by the single and batch envs."""
@@ -95,6 +97,8 @@ def validate_settings(
     ):
         if ints[name] < low:
             raise ValueError(f"{name} must be >= {low}, got {ints[name]}")
+    if not isinstance(mask_occupied, (bool, np.bool_)):
+        raise ValueError(f"mask_occupied must be true or false, got {mask_occupied!r}")
     for name in ("capture_neighbourhood", "catch_neighbourhood"):
         if ints[name] not in (4, 8):
             raise ValueError(f"{name} must be 4 or 8, got {ints[name]}")
@@ -175,6 +179,7 @@ class HOPredatorPrey(ParallelEnv):
         catch_neighbourhood: int = 8,
         render_mode: str | None = None,
         invalid_action: str = "stay",
+        mask_occupied: bool = True,
     ):
         validate_settings(
             grid_size=grid_size,
@@ -187,6 +192,7 @@ class HOPredatorPrey(ParallelEnv):
             obs_radius=obs_radius,
             capture_neighbourhood=capture_neighbourhood,
             catch_neighbourhood=catch_neighbourhood,
+            mask_occupied=mask_occupied,
             invalid_action=invalid_action,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -201,6 +207,7 @@ class HOPredatorPrey(ParallelEnv):
         self.obs_radius = int(obs_radius)
         self.capture_neighbourhood = int(capture_neighbourhood)
         self.catch_neighbourhood = int(catch_neighbourhood)
+        self.mask_occupied = bool(mask_occupied)
         self.render_mode = render_mode
         self.invalid_action = invalid_action
 
@@ -272,7 +279,10 @@ class HOPredatorPrey(ParallelEnv):
         live = self._live_prey()
         for i, (r, c) in enumerate(self._agent_pos):
             for a, (dr, dc) in enumerate(MOVES):
-                masks[i, a] = not self._blocked((r + dr, c + dc))
+                cell = (r + dr, c + dc)
+                # an occupied cell: masked, or (paper's code) available and the move fails
+                masks[i, a] = (not self._blocked(cell) if self.mask_occupied
+                               else self._inside(cell))
             masks[i, STAY] = 1
             masks[i, CATCH] = any((r + dr, c + dc) in live for dr, dc in self._catch_offsets)
         return masks

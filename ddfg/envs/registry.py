@@ -26,6 +26,7 @@ _HOPP_KEYS = (
     "obs_radius",
     "capture_neighbourhood",
     "catch_neighbourhood",
+    "mask_occupied",
 )
 
 

@@ -24,6 +24,7 @@ env:
   obs_radius: 2
   capture_neighbourhood: 8
   catch_neighbourhood: 8
+  mask_occupied: true        # false: only walls are masked (moves into agents/prey just fail)
   factory: null              # env.name=pettingzoo: "package.module:function"
   kwargs: {}                 # extra keyword arguments for the env
 algo:
@@ -42,10 +43,15 @@ algo:
   graph_embed: 32
   agent_id: true
   last_action: true
+  rnn_encoder: fc            # fc | fc2_ln: twice Linear+ReLU+LayerNorm before the GRU (paper's code)
+  orthogonal_init: false     # orthogonal init of the agent network (paper's code)
+  act_on_raw_hidden: false   # true: act on the raw GRU state, train on the normed (paper's code)
   gamma: 0.98
   lr_q: 0.001
   lr_v: 0.0005
   lr_graph: 0.00001
+  graph_init_gain: 0.0       # logit layer init x this; 0: exactly uniform (paper's code: 0.01)
+  graph_train_start: 0       # env steps before the graph policy trains (paper's code: never)
   adam_eps: 0.00001
   grad_clip_q: 10.0
   grad_clip_graph: 0.5
@@ -58,6 +64,8 @@ algo:
   epsilon_anneal_steps: 50000
   target_update_episodes: 200
   reward_normalisation: true
+  reward_norm_mode: running_scale  # | replay_standardise: (r - mean)/std over the Q replay now
+  time_limit_terminal: false # true: the step limit ends the TD target (paper's code)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)
@@ -82,10 +90,11 @@ replay:
   batch_episodes: 8          # episodes per gradient step
   update_every_episodes: 4   # one update round per this many new episodes
   updates_per_round: 4       # gradient steps per round
+  warmup_episodes: 0         # no update before the Q replay holds this many (paper's code: 32)
 eval:
   every_env_steps: 2000
   episodes: 10
-  graph: sample              # eval graph: sample | most_probable (set) | mode (count vector)
+  graph: sample              # eval graph: sample | most_probable | mode | topk (paper's code)
   background: true           # evaluate in a thread beside training (weights of when it was due)
 transport:
   listen: tcp/127.0.0.1:7447  # learner's Zenoh endpoint (processes/ray); null under a router

@@ -39,6 +39,15 @@ CONFIGS = {
         catch_neighbourhood=8,
         max_steps=25,
     ),
+    # the paper's code: moves into occupied cells are available (and fail)
+    "crowded_unmasked": dict(
+        grid_size=6,
+        n_agents=8,
+        n_prey=2,
+        n_catchers=2,
+        max_steps=10,
+        mask_occupied=False,
+    ),
 }
 
 
@@ -135,6 +144,7 @@ def test_one_step_from_random_placements(data):
         capture_neighbourhood=data.draw(st.sampled_from([4, 8]), label="capture"),
         catch_neighbourhood=data.draw(st.sampled_from([4, 8]), label="catch"),
         obs_radius=data.draw(st.integers(0, 3), label="obs_radius"),
+        mask_occupied=data.draw(st.booleans(), label="mask_occupied"),
         penalty=-0.75,
         time_penalty=-0.25,
         max_steps=2,
@@ -268,3 +278,30 @@ def test_original_variant():
         BatchHOPredatorPrey(2, penalty=1.0)
     with pytest.raises(ValueError, match="n_envs"):
         BatchHOPredatorPrey(0)
+
+
+def test_unmasked_moves_into_occupied_cells_are_available_and_fail():
+    """mask_occupied=False: only walls are masked; a move into an agent or a prey is
+    available and leaves the mover where it was."""
+    for env_cls in ("single", "batch"):
+        kw = dict(grid_size=4, n_agents=2, n_prey=1, n_catchers=2, mask_occupied=False)
+        agents, prey = [(0, 0), (0, 1)], [(1, 0)]
+        if env_cls == "single":
+            env = HOPredatorPrey(**kw)
+            opts = {"agents": agents, "prey": prey}
+            avail = single_outputs(env, *env.reset(seed=0, options=opts))[1]
+        else:
+            env = BatchHOPredatorPrey(1, seeds=0, **kw)
+            env.reset()
+            avail = env.reset_to(0, agents, prey, seed=0)[2][0]
+        # agent 0 at the top-left corner: right (agent), down (prey) available; left, up walls
+        assert list(avail[0, :4]) == [1, 1, 0, 0], (env_cls, avail)
+        if env_cls == "single":
+            env.step({"agent_0": 0, "agent_1": 4})
+            assert tuple(env.agent_positions[0]) == (0, 0)
+        else:
+            env.step(np.array([[0, 4]]))
+            assert tuple(env.agent_positions[0, 0]) == (0, 0)
+    masked = BatchHOPredatorPrey(1, seeds=0, grid_size=4, n_agents=2, n_prey=1, n_catchers=2)
+    masked.reset()
+    assert list(masked.reset_to(0, agents, prey, seed=0)[2][0][0, :4]) == [0, 0, 0, 0]

@@ -64,3 +64,36 @@ def test_without_overlap_the_graph_update_reads_the_updated_q_net():
     ref.algo.graph_update(batch)
     for a, b in zip(_params(lr.algo.net), _params(ref.algo.net)):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_no_update_before_the_warmup_episodes_are_in_the_q_replay():
+    for warmup, first_ready in ((0, 4), (12, 12)):
+        cfg = C.load_config(None, TINY + [f"replay.warmup_episodes={warmup}"])
+        lr = Learner(cfg, env_spec(cfg))
+        worker = ActorWorker(make_batch_env(cfg.env, 1, 0), lr.algo.make_policy(),
+                             epsilon=1.0)
+        ready_at = None
+        while ready_at is None:
+            for ep in worker.step():
+                lr.insert(ep)
+                if lr.ready():
+                    ready_at = lr.episodes
+                    break
+        assert ready_at == first_ready, (warmup, ready_at)
+
+
+def test_the_graph_policy_trains_only_from_graph_train_start():
+    moved = {}
+    for start in (0, 10**9):
+        cfg = C.load_config(None, TINY + [f"algo.graph_train_start={start}"])
+        lr = Learner(cfg, env_spec(cfg))
+        worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
+        while lr.episodes < 8:
+            for ep in worker.step():
+                lr.insert(ep)
+        before = _params(lr.algo.net.graph)
+        lr.train_round()
+        moved[start] = any(not torch.equal(a, b)
+                           for a, b in zip(before, _params(lr.algo.net.graph)))
+        assert ("graph_entropy" in lr.last_stats) == (start == 0)
+    assert moved == {0: True, 10**9: False}

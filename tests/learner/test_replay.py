@@ -268,3 +268,48 @@ def test_load_into_smaller_buffer_keeps_newest(tmp_path):
     batch = small.latest()
     for b, e in enumerate([eps_[4], eps_[5], eps_[0]]):
         assert_matches(batch, b, e, logp=False)
+
+
+def test_standardise_uses_the_moments_of_the_steps_stored_now(tmp_path):
+    """``"standardise"`` (the paper's code): (r - mean) / std over the valid steps of the
+    episodes in the buffer now: evicted episodes no longer count, padding never does."""
+    env, eps = specs()
+    rb = EpisodeReplay(3, env, M, reward_normalisation="standardise")
+    eps_ = episodes(eps, 7, seed=4)
+    for e in eps_:
+        e.rewards[:] = e.rewards * 3.0 - 2.0
+        rb.insert(e)
+    kept = np.concatenate([e.rewards for e in eps_[-3:]]).astype(np.float64)
+    mean, std = rb.stored_moments()
+    assert mean == pytest.approx(kept.mean(), rel=1e-9)
+    assert std == pytest.approx(kept.std(), rel=1e-9)
+    batch = rb.latest()
+    for b, e in enumerate(eps_[-3:]):
+        T = e.actions.shape[0]
+        np.testing.assert_allclose(batch["rewards"][b, :T].numpy(),
+                                   (e.rewards - kept.mean()) / kept.std(), rtol=1e-5,
+                                   atol=1e-6)
+    # a checkpoint keeps them (and one from before the per-slot sums recomputes them)
+    state = rb.state_dict()
+    again = EpisodeReplay(3, env, M, reward_normalisation="standardise")
+    again.load_state_dict(state)
+    assert again.stored_moments() == pytest.approx((mean, std))
+    old = {k: v for k, v in state.items() if k not in ("r_sum", "r_sq")}
+    older = EpisodeReplay(3, env, M, reward_normalisation="standardise")
+    older.load_state_dict(old)
+    assert older.stored_moments() == pytest.approx((mean, std))
+
+
+def test_time_limit_terminal_marks_full_length_episodes_only():
+    env, eps = specs()
+    flags = {}
+    for on in (False, True):
+        rb = EpisodeReplay(4, env, M, time_limit_terminal=on)
+        for T in (L, 3):  # cut by the step limit; cut short (a staggered first episode)
+            e = random_episode(eps, T, rng=T, seq=0, weights_version=0)
+            e.terminated = False
+            rb.insert(e)
+        batch = rb.latest()
+        lens = batch["lengths"]
+        flags[on] = [bool(batch["terminated"][b, int(lens[b]) - 1]) for b in range(2)]
+    assert flags == {False: [False, False], True: [True, False]}

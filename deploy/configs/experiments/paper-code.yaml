@@ -1,0 +1,30 @@
+# The paper's released code as it trained HO-Predator-Prey, as settings (read from that code:
+# ../shared/reference-notes.md; the Q path is that of 914fbee, the commit behind the
+# published curves). Use: ddfg train --config deploy/configs/experiments/paper-code.yaml
+# Not a setting: its max-plus message order (factor messages first, identity factors as
+# factor nodes, anytime choice from iteration 1): on 2,000 trained graphs its joint actions
+# and ours were identical (reference-notes), so ours runs.
+run:
+  mode: local                # one env, stepped synchronously, training in between
+  envs_per_actor: 1
+  stagger_episodes: false
+env:
+  catch_neighbourhood: 4     # catch available with a prey in an orthogonal cell
+  mask_occupied: false       # only walls are masked; a move into an agent or prey fails
+algo:
+  graph_policy: learned      # near-uniform (logits x 0.01) and never trained on HO-PP
+  graph_init_gain: 0.01
+  graph_train_start: 1000000000000
+  agent_id: false            # the agent network sees the observation only
+  last_action: false
+  rnn_encoder: fc2_ln        # twice Linear + ReLU + LayerNorm, GRU, LayerNorm
+  orthogonal_init: true
+  act_on_raw_hidden: true    # acts on the raw GRU state, trains on the LayerNorm'd one
+  reward_norm_mode: replay_standardise  # (r - mean) / std over the Q replay, every sample
+  time_limit_terminal: true  # the 200-step limit is terminal in the TD target
+  cp_root: false             # raw rank-1 products (914fbee)
+  v_shared_rnn: true         # V's TD gradients train the RNN, one optimiser (914fbee)
+replay:
+  warmup_episodes: 32        # 32 episodes (epsilon ~1) before the first update
+eval:
+  graph: topk                # each factor's 3 most probable agents

@@ -1,0 +1,31 @@
+"""The fidelity table's figures for run dirs: first env step with a test return > 10 and
+> 30, the mean of evaluations in [250k, 300k], the last-5% statistic, graph entropy.
+
+    python scripts/arm_stats.py runs/A runs/B ...
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def stats(run_dir: Path) -> dict:
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
+    ev = [(r["env_steps"], r["test_return_mean"]) for r in rows if "test_return_mean" in r]
+    first = {t: next((s for s, v in ev if v > t), None) for t in (10, 30)}
+    win = [v for s, v in ev if 250_000 <= s <= 300_000]
+    n5 = max(1, round(0.05 * len(ev)))
+    ent = [(r["env_steps"], r["graph_entropy"]) for r in rows if "graph_entropy" in r]
+    return {"run": run_dir.name, "steps": ev[-1][0] if ev else 0,
+            "first>10": first[10], "first>30": first[30],
+            "mean250-300k": round(sum(win) / len(win), 1) if win else None,
+            "last5%": round(sum(v for _, v in ev[-n5:]) / n5, 1) if ev else None,
+            "best": max((v for _, v in ev), default=None),
+            "entropy_last": round(ent[-1][1], 2) if ent else None}
+
+
+if __name__ == "__main__":
+    for d in sys.argv[1:]:
+        print(json.dumps(stats(Path(d))))

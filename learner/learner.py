@@ -9,6 +9,7 @@ the graph policy's PPO epochs on the graph buffer.
 
 from __future__ import annotations
 
+import collections
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -46,6 +47,8 @@ class Learner:
         self.train_time = 0.0
         self.last_stats: dict[str, float] = {}
         self.recent_returns: list[float] = []
+        # per recent episode: the share of its sampled factors of each order 1..Dmax
+        self.recent_orders: collections.deque[np.ndarray] = collections.deque(maxlen=32)
         self._pool: ThreadPoolExecutor | None = None  # for concurrent graph updates
 
     # --- data in ---
@@ -59,6 +62,11 @@ class Learner:
         self.episodes += 1
         self.pending += 1
         self.recent_returns = (self.recent_returns + [float(ep.episode_return)])[-100:]
+        if self.algo.n_factors > 0:
+            adj = np.asarray(ep.adjacency, dtype=bool)[:-1]  # [T, N, M], acted-on steps
+            orders = adj.sum(axis=1).ravel()
+            self.recent_orders.append(np.bincount(orders, minlength=adj.shape[1] + 1)
+                                      / max(1, orders.size))
         self.algo.on_episodes(self.episodes)
 
     def ready(self) -> bool:
@@ -95,7 +103,17 @@ class Learner:
         self.version += 1
         self.train_time += time.perf_counter() - t0
         self.last_stats = {k: float(np.mean(v)) for k, v in stats.items()}
+        self.last_stats.update(self.order_shares())
         return self.last_stats
+
+    def order_shares(self) -> dict[str, float]:
+        """``factor_order_d``: the share of sampled factors of order d (1..3 at most shown)
+        over the latest episodes' steps; empty for algorithms without sampled factors."""
+        if not self.recent_orders:
+            return {}
+        n = min(len(x) for x in self.recent_orders)
+        mean = np.mean([x[:n] for x in self.recent_orders], axis=0)
+        return {f"factor_order_{d}": float(mean[d]) for d in range(1, min(n, 4))}
 
     def weights(self) -> dict[str, torch.Tensor]:
         return self.algo.weights()

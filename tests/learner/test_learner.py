@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 
+import pytest
 import torch
 
 from actors.worker import ActorWorker
@@ -97,3 +98,18 @@ def test_the_graph_policy_trains_only_from_graph_train_start():
                            for a, b in zip(before, _params(lr.algo.net.graph)))
         assert ("graph_entropy" in lr.last_stats) == (start == 0)
     assert moved == {0: True, 10**9: False}
+
+
+def test_round_stats_carry_the_share_of_factors_of_each_order():
+    """Uniform graph, N = 3, Dmax = 3: a factor's 3 draws hold 1, 2 or 3 distinct agents
+    with probability 3/27, 18/27 and 6/27."""
+    cfg = C.load_config(None, TINY + ["algo.graph_policy=random"])
+    lr = Learner(cfg, env_spec(cfg))
+    worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
+    while lr.episodes < 32:
+        for ep in worker.step():
+            lr.insert(ep)
+    stats = lr.train_round()
+    got = [stats[f"factor_order_{d}"] for d in (1, 2, 3)]
+    assert sum(got) == pytest.approx(1.0)
+    assert got == pytest.approx([3 / 27, 18 / 27, 6 / 27], abs=0.05)

@@ -169,3 +169,66 @@ def test_train_on_a_local_ray_instance_and_shut_it_down(tmp_path):
         assert not listening(zport)
     finally:
         renv.close()
+
+
+@pytest.mark.timeout(200)
+def test_a_sigkilled_driver_takes_its_actors_but_not_the_cluster(head, tmp_path):
+    """The learner lives in the driver: SIGKILL it (no finally, no atexit) and Ray ends the
+    actors it owned (they are not detached) within seconds; the cluster stays up."""
+    run, zport = "raydriverkill", free_port()
+    args = ["--ray-address", head.address, "run.mode=ray", *TINY, f"run.id={run}",
+            f"run.dir={tmp_path / 'run'}", "run.total_env_steps=10000000", "metrics.port=0",
+            f"transport.listen=tcp/127.0.0.1:{zport}"]
+    log = tmp_path / "train.log"
+    proc = start_train(head.renv, args, log)
+    obs = None
+    try:
+        obs = Observer(run, zport, proc, log)
+        assert wait_until(lambda: set(obs.episode_counts()) == BOTH, 90), log.read_text()
+        actors = head.renv.actor_pids()
+        assert len(actors) == 2, actors
+        obs.close()
+        obs = None
+        t0 = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        assert wait_until(lambda: not head.renv.actor_pids(), 10), head.renv.actor_pids()
+        print(f"actors gone {time.monotonic() - t0:.1f}s after the driver's SIGKILL")
+    finally:
+        if obs is not None:
+            obs.close()
+        stop_proc(proc)
+    assert not listening(zport)
+    assert head.alive()
+
+
+@pytest.mark.timeout(200)
+def test_a_sigkilled_driver_takes_the_local_ray_instance_it_started(tmp_path):
+    renv = RayEnv()
+    try:
+        run, zport = "raylocalkill", free_port()
+        args = ["run.mode=ray", *TINY, f"run.id={run}", f"run.dir={tmp_path / 'run'}",
+                "run.total_env_steps=10000000", "metrics.port=0",
+                f"transport.listen=tcp/127.0.0.1:{zport}"]
+        log = tmp_path / "train.log"
+        proc = start_train(renv, args, log)
+        obs = None
+        try:
+            obs = Observer(run, zport, proc, log)
+            assert wait_until(lambda: set(obs.episode_counts()) == BOTH, 120), log.read_text()
+            obs.close()
+            obs = None
+            assert renv.pids()
+            t0 = time.monotonic()
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+            gone = wait_until(lambda: not renv.pids(), 10)
+            print(f"local ray gone={gone} {time.monotonic() - t0:.1f}s after SIGKILL")
+            assert gone, renv.pids()
+        finally:
+            if obs is not None:
+                obs.close()
+            stop_proc(proc)
+        assert not listening(zport)
+    finally:
+        renv.close()

@@ -210,6 +210,22 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from ddfg.compare import PAPER_CURVES, compare
+
+    groups = {"ours": list(args.run_dirs)} if args.run_dirs else {}
+    for item in args.group or []:
+        label, sep, dirs = item.partition("=")
+        if not sep or not label or not dirs:
+            raise ValueError(f"--group {item!r}: expected LABEL=DIR[,DIR...]")
+        groups[label] = dirs.split(",")
+    if not groups:
+        raise ValueError("compare: give run directories or --group LABEL=DIR[,DIR...]")
+    print(compare(groups, args.paper, out=args.out, algo=args.algo, max_steps=args.max_steps,
+                  path=args.curves or PAPER_CURVES))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ddfg", description="DDFG training service")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -244,6 +260,17 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dirs", nargs="+")
     pl.add_argument("--out", default=None)
     pl.set_defaults(func=cmd_plot)
+    cp = sub.add_parser("compare", help="runs against the paper's curves: table and figure")
+    cp.add_argument("run_dirs", nargs="*", help="one group of runs (seeds), labelled 'ours'")
+    cp.add_argument("--paper", required=True, metavar="SETTING", help="e.g. p=-1_r=0")
+    cp.add_argument("--group", action="append", metavar="LABEL=DIR[,DIR...]",
+                    help="another labelled group of runs (repeatable)")
+    cp.add_argument("--algo", default="ddfg", help="the paper's algorithm (default ddfg)")
+    cp.add_argument("--max-steps", type=int, default=None,
+                    help="clip every curve here: the statistic at the same budget")
+    cp.add_argument("--out", default=None, help="PNG of the curves")
+    cp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")
+    cp.set_defaults(func=cmd_compare)
     return p
 
 

@@ -148,6 +148,17 @@ def _recorded_cluster() -> str | None:
         return None
 
 
+def _started_local_instance() -> bool:
+    """Whether ray.init started a Ray instance in this process (head node of our own)."""
+    try:
+        import ray
+
+        node = ray._private.worker._global_node  # (no public API says who started it)
+        return node is not None and bool(node.all_processes)  # empty when connected
+    except Exception:
+        return False
+
+
 def init_ray(cfg: C.Config, address: str | None) -> None:
     """Connect to ``address`` (or the recorded cluster) or start a small local instance."""
     ray = _import_ray()
@@ -347,7 +358,7 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     import torch
 
     from ddfg.launch import close_line, initial_env_steps, progress_line
-    from ddfg.lifecycle import set_title
+    from ddfg.lifecycle import set_title, start_reaper
     from learner.service import LearnerService, learner_transport
 
     ray = _import_ray()
@@ -372,9 +383,14 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     actors: RayActors | None = None
     bar = None
     set_title("train", cfg.run.id)
+    reaper = None
     try:
         if owned:
             init_ray(cfg, address)
+            if _started_local_instance():
+                # our local Ray's processes must not outlive a SIGKILLed driver (its agents
+                # would for about a minute): a reaper outside our session ends them
+                reaper = start_reaper(f"ray-local run={cfg.run.id}")
         for s in old:  # after ray.init, which sets a SIGTERM handler of its own
             signal.signal(s, on_signal)
         node_ip = ray.util.get_node_ip_address()
@@ -415,6 +431,9 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
                 ray.shutdown()  # disconnects; stops the instance if we started it
             except Exception:
                 log.debug("ray.shutdown failed", exc_info=True)
+        if reaper is not None:
+            reaper.kill()
+            reaper.wait(timeout=5)
         for s, h in old.items():
             signal.signal(s, h)
     return 130 if state["signal"] is not None else 0

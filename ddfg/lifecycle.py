@@ -81,3 +81,77 @@ def _watch(parent_pid: int, what: str, grace_s: float) -> None:
     print(f"ddfg: {what}: still running {grace_s:.0f}s after its launcher died; exiting",
           file=sys.stderr, flush=True)
     os._exit(1)
+
+
+# ---------------------------------------------------------------- a reaper for what the
+# launcher cannot tie to itself (a local Ray instance: its agents are raylet's children and
+# outlive a SIGKILLed driver by about a minute otherwise)
+
+
+def _proc_table() -> dict[int, tuple[int, str]]:
+    """{pid: (ppid, start time)} of the live processes (Linux /proc)."""
+    out = {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as f:
+                rest = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if rest[0] not in ("Z", "X"):
+            out[int(name)] = (int(rest[1]), rest[19])
+    return out
+
+
+def descendants(pid: int, table: dict[int, tuple[int, str]] | None = None) -> dict[int, str]:
+    """{pid: start time} of every live descendant of ``pid``."""
+    table = _proc_table() if table is None else table
+    kids: dict[int, list[int]] = {}
+    for p, (pp, _) in table.items():
+        kids.setdefault(pp, []).append(p)
+    out, todo = {}, [pid]
+    while todo:
+        for c in kids.get(todo.pop(), []):
+            out[c] = table[c][1]
+            todo.append(c)
+    return out
+
+
+def _reaper_main(parent_pid: int, what: str, every_s: float = 0.5, grace_s: float = 3.0):
+    """Snapshot the descendants of ``parent_pid`` while it lives; once it is gone (this
+    process re-parented), SIGTERM them, then SIGKILL what is left after ``grace_s``. A pid
+    is only signalled while its start time is still the one seen (no reused pids)."""
+    set_title("reaper", what)
+    me = os.getpid()
+    seen: dict[int, str] = {}
+    while os.getppid() == parent_pid:
+        seen = {p: t for p, t in descendants(parent_pid).items() if p != me}
+        time.sleep(every_s)
+
+    def still(p: int) -> bool:
+        row = _proc_table().get(p)
+        return row is not None and row[1] == seen[p]
+
+    for sig, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 0.0)):
+        for p in [p for p in seen if still(p)]:
+            try:
+                os.kill(p, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and any(still(p) for p in seen):
+            time.sleep(0.1)
+
+
+def start_reaper(what: str):
+    """A separate process that ends whatever this process started, should this process
+    die without cleaning up (Linux). Returns its Popen; ``kill()`` it after a clean end."""
+    import subprocess
+
+    if not sys.platform.startswith("linux"):
+        return None
+    code = (f"from ddfg.lifecycle import _reaper_main; _reaper_main({os.getpid()}, "
+            f"{what!r})")
+    return subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, start_new_session=True)

@@ -204,6 +204,8 @@ def test_a_sigkilled_driver_takes_its_actors_but_not_the_cluster(head, tmp_path)
 
 @pytest.mark.timeout(200)
 def test_a_sigkilled_driver_takes_the_local_ray_instance_it_started(tmp_path):
+    """SIGKILL a driver that started its own local Ray: nothing of that instance, nor of
+    the run, is alive 10 s later."""
     renv = RayEnv()
     try:
         run, zport = "raylocalkill", free_port()
@@ -222,6 +224,8 @@ def test_a_sigkilled_driver_takes_the_local_ray_instance_it_started(tmp_path):
             t0 = time.monotonic()
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
+            # Ray ends gcs and raylet; its agents would linger about a minute: our reaper
+            # (started beside the local instance) ends them
             gone = wait_until(lambda: not renv.pids(), 10)
             print(f"local ray gone={gone} {time.monotonic() - t0:.1f}s after SIGKILL")
             assert gone, renv.pids()

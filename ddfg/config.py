@@ -86,6 +86,10 @@ class AlgoConfig:
     qtot_scaling: str = "mean"
     maxplus_iterations: int = 4
     maxplus_damping: float = 0.0
+    maxplus_variant: str = "exact"
+    """exact: our max-plus (variable messages first, masked, anytime from the utilities) |
+    paper_code: the released code's (factor messages first over all partner actions, anytime
+    from iteration 1; ddfg only, torch, slower)."""
     hyper_condition: str = "state"
     hyper_hidden: int = 64
     graph_embed: int = 32
@@ -179,7 +183,7 @@ ALGO_KEYS: dict[str, set[str]] = {
         "hyper_condition", "hyper_hidden", "graph_embed", "lr_v", "lr_graph",
         "grad_clip_graph", "gae_lambda", "ppo_clip", "ppo_epochs", "entropy_coef",
         "overlap_graph_update", "cp_root", "v_shared_rnn", "graph_init_gain",
-        "graph_train_start")},
+        "graph_train_start", "maxplus_variant")},
     "cp_rank": _CG,
     "maxplus_iterations": {"ddfg", "dcg", "casec"},
     "maxplus_damping": {"ddfg", "dcg", "casec"},
@@ -206,8 +210,8 @@ class ReplayConfig:
     update_every_episodes: int = 4
     updates_per_round: int = 4
     warmup_episodes: int = 0
-    """No update before the Q replay holds this many episodes (the paper's code: 32, acted
-    by epsilon 1 at the start anyway); 0: from batch_episodes on."""
+    """Episodes owed no update: the first round comes update_every_episodes after them (the
+    paper's code: 32, acted by epsilon ~1 at the start anyway); 0: from batch_episodes on."""
 
 
 @dataclass
@@ -281,6 +285,7 @@ _CHOICES = {
     "algo.hyper_condition": ("state", "obs_embed"),
     "algo.reward_norm_mode": ("running_scale", "replay_standardise"),
     "algo.rnn_encoder": ("fc", "fc2_ln"),
+    "algo.maxplus_variant": ("exact", "paper_code"),
     "algo.sopcg_graph": ("tree", "matching"),
     "eval.graph": ("most_probable", "mode", "sample", "topk"),
     "env.capture_neighbourhood": (4, 8),

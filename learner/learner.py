@@ -60,7 +60,10 @@ class Learner:
             self.graph_buffer.insert(ep)
         self.env_steps += int(ep.actions.shape[0])
         self.episodes += 1
-        self.pending += 1
+        # warm-up episodes (the paper's code: the first 32) fill the replay but are owed no
+        # updates: the first round comes update_every_episodes after them
+        if self.episodes > self.cfg.replay.warmup_episodes:
+            self.pending += 1
         self.recent_returns = (self.recent_returns + [float(ep.episode_return)])[-100:]
         if self.algo.n_factors > 0:
             adj = np.asarray(ep.adjacency, dtype=bool)[:-1]  # [T, N, M], acted-on steps
@@ -71,8 +74,7 @@ class Learner:
 
     def ready(self) -> bool:
         rp = self.cfg.replay
-        return (self.pending >= rp.update_every_episodes
-                and len(self.q_replay) >= max(rp.batch_episodes, rp.warmup_episodes))
+        return self.pending >= rp.update_every_episodes and len(self.q_replay) >= rp.batch_episodes
 
     # --- training ---
 

@@ -28,7 +28,7 @@ from ddfg.graph_policy import (
     set_log_prob,
     top_agents,
 )
-from ddfg.maxplus import max_plus
+from ddfg.maxplus import max_plus, max_plus_paper_code
 from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
 
 
@@ -50,6 +50,7 @@ class DDFGPolicy(Policy):
         N = spec.n_agents
         self.max_order, self.scaling, self.kind = a.max_order, a.qtot_scaling, a.graph_policy
         self.iterations, self.damping = a.maxplus_iterations, a.maxplus_damping
+        self.maxplus_variant = a.maxplus_variant
         self.hyper_condition = a.hyper_condition
         self.eval_graph = cfg.eval.graph
         self.rnn = AgentRNN.of(a, spec)
@@ -108,6 +109,9 @@ class DDFGPolicy(Policy):
                              scaling=self.scaling)
 
     def greedy(self, f: Factors, avail: Tensor) -> Tensor:
+        if self.maxplus_variant == "paper_code":
+            actions, _ = max_plus_paper_code(f.graph(avail), iterations=self.iterations)
+            return actions
         actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
         return actions
 

@@ -68,7 +68,9 @@ def test_without_overlap_the_graph_update_reads_the_updated_q_net():
 
 
 def test_no_update_before_the_warmup_episodes_are_in_the_q_replay():
-    for warmup, first_ready in ((0, 4), (12, 12)):
+    """The first round comes update_every_episodes (4) after the warm-up episodes, which
+    are owed no updates (the paper's code: the first round after episode 36 of 32 + 4)."""
+    for warmup, first_ready in ((0, 4), (12, 16)):
         cfg = C.load_config(None, TINY + [f"replay.warmup_episodes={warmup}"])
         lr = Learner(cfg, env_spec(cfg))
         worker = ActorWorker(make_batch_env(cfg.env, 1, 0), lr.algo.make_policy(),
@@ -81,6 +83,11 @@ def test_no_update_before_the_warmup_episodes_are_in_the_q_replay():
                     ready_at = lr.episodes
                     break
         assert ready_at == first_ready, (warmup, ready_at)
+        rounds = 0
+        while lr.ready():
+            lr.train_round()
+            rounds += 1
+        assert rounds == 1  # one round, not one per warm-up episode
 
 
 def test_the_graph_policy_trains_only_from_graph_train_start():

@@ -1,9 +1,6 @@
 # The paper's released code as it trained HO-Predator-Prey, as settings (read from that code:
 # ../shared/reference-notes.md; the Q path is that of 914fbee, the commit behind the
 # published curves). Use: ddfg train --config deploy/configs/experiments/paper-code.yaml
-# Not a setting: its max-plus message order (factor messages first, identity factors as
-# factor nodes, anytime choice from iteration 1): on 2,000 trained graphs its joint actions
-# and ours were identical (reference-notes), so ours runs.
 run:
   mode: local                # one env, stepped synchronously, training in between
   envs_per_actor: 1
@@ -24,7 +21,9 @@ algo:
   time_limit_terminal: true  # the 200-step limit is terminal in the TD target
   cp_root: false             # raw rank-1 products (914fbee)
   v_shared_rnn: true         # V's TD gradients train the RNN, one optimiser (914fbee)
+  maxplus_variant: paper_code  # factor messages first, over all partner actions; anytime
+                             # from iteration 1 (not an exact maximiser: see docs/fidelity.md)
 replay:
-  warmup_episodes: 32        # 32 episodes (epsilon ~1) before the first update
+  warmup_episodes: 32        # 32 episodes owed no update: the first round after episode 36
 eval:
   graph: topk                # each factor's 3 most probable agents

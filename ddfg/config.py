@@ -89,7 +89,8 @@ class AlgoConfig:
     maxplus_variant: str = "exact"
     """exact: our max-plus (variable messages first, masked, anytime from the utilities) |
     paper_code: the released code's (factor messages first over all partner actions, anytime
-    from iteration 1; ddfg only, torch, slower)."""
+    from iteration 1; ddfg only, torch: the learner is ~6x slower) | paper_code_acting: that
+    variant where actors and evaluation choose actions, ours in the learner's targets."""
     hyper_condition: str = "state"
     hyper_hidden: int = 64
     graph_embed: int = 32
@@ -285,7 +286,7 @@ _CHOICES = {
     "algo.hyper_condition": ("state", "obs_embed"),
     "algo.reward_norm_mode": ("running_scale", "replay_standardise"),
     "algo.rnn_encoder": ("fc", "fc2_ln"),
-    "algo.maxplus_variant": ("exact", "paper_code"),
+    "algo.maxplus_variant": ("exact", "paper_code", "paper_code_acting"),
     "algo.sopcg_graph": ("tree", "matching"),
     "eval.graph": ("most_probable", "mode", "sample", "topk"),
     "env.capture_neighbourhood": (4, 8),

@@ -52,3 +52,30 @@ def test_actions_are_available_and_value_is_their_joint_value():
                    for u in itertools.product(range(A), repeat=N)
                    if all(avail[b, i, u[i]] for i in range(N)))
         assert value[b].item() <= best + 1e-4
+
+
+def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
+    from ddfg import config as C
+    from ddfg.algos.ddfg import DDFGPolicy
+    from ddfg.graph_policy import sample_factor_graph
+    from ddfg.runner import env_spec
+
+    cfg = C.load_config(None, ["env.grid_size=5", "env.n_agents=6", "env.n_prey=2",
+                               "algo.maxplus_variant=paper_code_acting", "algo.cp_root=false"])
+    spec = env_spec(cfg)
+    torch.manual_seed(0)
+    net = DDFGPolicy(cfg, spec)
+    with torch.no_grad():  # payoffs of orders 2, 3 far above the utilities (order 1)
+        for k, lin in enumerate(net.heads.heads, start=1):
+            lin.weight.normal_(std=0.01 if k == 1 else 1.0)
+    G, N, A = 64, spec.n_agents, spec.n_actions
+    h = torch.randn(G, N, cfg.algo.hidden_dim)
+    adj = sample_factor_graph(torch.full((G, N, net.n_factors), 1 / N), 3)
+    f = net.factors(h, adj)
+    avail = torch.rand(G, N, A) > 0.4
+    avail[..., 4] = True
+    exact, _ = max_plus(f.graph(avail), iterations=4)
+    paper, _ = max_plus_paper_code(f.graph(avail), iterations=4)
+    assert not torch.equal(exact, paper)  # the two rules differ on these raw products
+    assert torch.equal(net.greedy(f, avail), exact)  # the learner's targets: ours
+    assert torch.equal(net.greedy(f, avail, acting=True), paper)  # the actors' choice

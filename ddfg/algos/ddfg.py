@@ -108,8 +108,11 @@ class DDFGPolicy(Policy):
         return build_factors(heads or self.heads, h, adjacency, max_order=self.max_order,
                              scaling=self.scaling)
 
-    def greedy(self, f: Factors, avail: Tensor) -> Tensor:
-        if self.maxplus_variant == "paper_code":
+    def greedy(self, f: Factors, avail: Tensor, *, acting: bool = False) -> Tensor:
+        """Joint actions by max-plus; ``acting``: for the actors' (and evaluation's) choice,
+        where ``maxplus_variant=paper_code_acting`` uses the released code's variant."""
+        v = self.maxplus_variant
+        if v == "paper_code" or (acting and v == "paper_code_acting"):
             actions, _ = max_plus_paper_code(f.graph(avail), iterations=self.iterations)
             return actions
         actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
@@ -122,7 +125,7 @@ class DDFGPolicy(Policy):
         state, avail = torch.as_tensor(state), torch.as_tensor(avail, dtype=torch.bool)
         adj, logp = self.sample_graph(h, state, torch.as_tensor(alive, dtype=torch.bool),
                                       greedy=greedy_graph, generator=generator)
-        actions = self.greedy(self.factors(h, adj), avail)
+        actions = self.greedy(self.factors(h, adj), avail, acting=True)
         actions = epsilon_greedy(actions, avail, epsilon, generator)
         return ActOut(actions=actions, hidden=hidden, adjacency=adj, logp=logp)
 

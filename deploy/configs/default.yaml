@@ -38,7 +38,7 @@ algo:
   qtot_scaling: mean         # mean (per order, summed over orders) | sum
   maxplus_iterations: 4
   maxplus_damping: 0.0
-  maxplus_variant: exact     # | paper_code: the released code's message order and anytime rule
+  maxplus_variant: exact     # | paper_code (released code's rule, slow) | paper_code_acting
   hyper_condition: state     # state | obs_embed
   hyper_hidden: 64
   graph_embed: 32

@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from bench.bench_env import random_actions, timed_steps_per_s
+from bench.common import LEARNED
 
 N_ENVS = 8
 SECONDS = 3.0  # per env
@@ -62,7 +63,8 @@ def training_steps_per_s(name: str, steps: int = TRAIN_STEPS) -> float:
     from learner.metrics import read_jsonl
 
     with tempfile.TemporaryDirectory(prefix="ddfg-bench-envs-") as tmp:
-        cfg = load_config(None, [f"env.name={name}", "run.mode=local", "run.progress=false",
+        cfg = load_config(None, [*LEARNED, f"env.name={name}", "run.mode=local",
+                                 "run.progress=false",
                                  f"run.total_env_steps={steps}", f"run.dir={tmp}/run",
                                  "eval.every_env_steps=100000000", "eval.episodes=1",
                                  "metrics.port=0", "replay.q_episodes=200"])

@@ -34,7 +34,7 @@ import threading
 import time
 from pathlib import Path
 
-from bench.common import JsonReport, LoadMeter, relay, run_child
+from bench.common import LEARNED, JsonReport, LoadMeter, relay, run_child
 
 ACTORS = (1, 2, 4)
 WARMUP_S = 45.0  # numba compilation, the first rounds, epsilon still 1
@@ -243,11 +243,11 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
         base.run.dir = run_dir
         cfg = prepare_run(base, resume=True, overrides=launch)
     elif run_dir:
-        cfg = prepare_run(C.load_config(None, [*launch, f"run.dir={run_dir}",
+        cfg = prepare_run(C.load_config(None, [*LEARNED, *launch, f"run.dir={run_dir}",
                                                f"run.id={Path(run_dir).name}"]), resume=False)
     else:
         cfg = prepare_run(C.load_config(None, [
-            *launch, f"run.dir={tmp / 'run'}", f"run.id=bench-{k}a",
+            *LEARNED, *launch, f"run.dir={tmp / 'run'}", f"run.id=bench-{k}a",
             "run.total_env_steps=1000000000", "checkpoint.every_s=1000000"]), resume=False)
     launcher = ProcessLauncher(cfg, resume=resume, learner_target=timed_learner_main,
                                actor_target=timed_actor_main)

@@ -18,12 +18,18 @@ from collections.abc import Callable
 N_ENVS = 16  # envs per actor in the default config (run.envs_per_actor)
 
 
+# The benchmarks time DDFG with its learned graph policy (the costlier path, and the one
+# every earlier figure measured), whatever the default graph policy is.
+LEARNED = ["algo.graph_policy=learned"]
+
+
 def default_setup(overrides: list[str] | None = None):
-    """(cfg, spec) of the default config: HO-PP, N=9, A=6, M=25, Dmax=3."""
+    """(cfg, spec) of the default config with the learned graph policy: HO-PP, N=9, A=6,
+    M=25, Dmax=3."""
     from ddfg.config import load_config
     from ddfg.runner import env_spec
 
-    cfg = load_config(None, list(overrides or []))
+    cfg = load_config(None, [*LEARNED, *(overrides or [])])
     return cfg, env_spec(cfg)
 
 

@@ -75,7 +75,7 @@ class EnvConfig:
 @dataclass
 class AlgoConfig:
     name: str = "ddfg"
-    graph_policy: str = "learned"
+    graph_policy: str = "random"
     """learned | random | full (every pair, DCG) | none (identity factors only, VDN)."""
     max_order: int = 3
     n_factors: int | None = None

@@ -29,7 +29,7 @@ env:
   kwargs: {}                 # extra keyword arguments for the env
 algo:
   name: ddfg
-  graph_policy: learned      # learned | random | full | none
+  graph_policy: random       # random (uniform: the paper's published runs) | learned | full | none
   max_order: 3               # Dmax
   n_factors: null            # M; null = floor(C(N, Dmax) * factor_fraction)
   factor_fraction: 0.3

@@ -28,7 +28,7 @@ def test_relative_overgeneralisation_needs_a_third_order_factor(tmp_path):
     assert greedy_joint_action(tmp_path / "none") != (0, 0, 0)
 
 
-TINY_HOPP = [*TINY, "algo.n_factors=3"]
+TINY_HOPP = [*TINY, "algo.n_factors=3", "algo.graph_policy=learned"]
 
 
 def test_update_on_a_fixed_batch_reduces_q_and_v_losses():

@@ -15,7 +15,8 @@ from learner.learner import Learner
 
 TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15",
         "algo.n_factors=3", "replay.q_episodes=32", "replay.batch_episodes=4",
-        "replay.update_every_episodes=4", "replay.updates_per_round=3", "algo.lr_graph=1e-2"]
+        "replay.update_every_episodes=4", "replay.updates_per_round=3", "algo.lr_graph=1e-2",
+        "algo.graph_policy=learned"]
 
 
 def _learner(overlap: bool) -> Learner:

@@ -28,6 +28,9 @@ def load_paper(setting: str, algo: str = "ddfg", env: str = "Predator_prey",
     settings and algorithms there are when nothing matches."""
     runs: dict[str, Curve] = {}
     settings, algos = set(), set()
+    if not Path(path).exists():
+        raise ValueError(f"the paper's curves are not at {path} (a checkout has them in "
+                         "data/; elsewhere pass --curves FILE)")
     with gzip.open(path, "rt") as f:
         for row in csv.DictReader(f):
             if row["env"] != env:

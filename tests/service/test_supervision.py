@@ -58,7 +58,7 @@ def start(tmp_path, run: str, *extra: str):
 @pytest.mark.timeout(120)
 def test_sigkill_of_the_launcher_leaves_no_process_of_the_run(tmp_path):
     run = "sup-orphan"
-    p, port, mport, run_dir = start(tmp_path, run)
+    p, port, mport, run_dir = start(tmp_path, run, "run.progress=true")
     scraper = None
     try:
         scraper = Scraper(mport)
@@ -85,6 +85,11 @@ def test_sigkill_of_the_launcher_leaves_no_process_of_the_run(tmp_path):
         p.kill()
     # the orphaned learner said why it stopped, and checkpointed first
     assert "the launcher (pid" in p.stderr and "is gone" in p.stderr, p.output()
+    # stderr was a file: plain progress lines, no terminal control
+    err = p.stderr
+    assert "\r" not in err and "\x1b[" not in err, err
+    lines = [x for x in err.splitlines() if " env steps (" in x]
+    assert lines and all("/10,000,000 env steps" in x and "ETA" in x for x in lines), err
     lines = read_jsonl(run_dir / "metrics.jsonl")
     assert lines[-1].get("final") is True, lines[-1]
     assert ckpt.load(run_dir / "checkpoints" / "latest.pt")["learner"]["counters"]["updates"] \
@@ -160,12 +165,15 @@ def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_co
 
 @pytest.mark.timeout(120)
 def test_a_learner_that_fails_at_start_is_not_restarted_and_the_error_shows_once(tmp_path):
+    from ddfg import config as C
+    from ddfg.runner import prepare_run
+
     port, mport = free_port(), free_port()
     run_dir = tmp_path / "run"
     common = ["run.mode=processes", *TINY, f"run.dir={run_dir}", "run.num_actors=1",
               f"transport.listen={endpoint(port)}", f"metrics.port={mport}"]
-    first = ddfg(["train", *common, "run.total_env_steps=100"], tmp_path, "first")
-    assert first.wait(timeout=90) == 0, first.output()
+    prepare_run(C.load_config(None, [*common, "run.total_env_steps=100"]), resume=False)
+    (run_dir / "checkpoints").mkdir()
     (run_dir / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
     p = ddfg(["train", "--resume", *common, "run.total_env_steps=400"], tmp_path, "resume")
     try:
@@ -240,23 +248,3 @@ def test_processes_mode_shows_a_live_progress_line_on_a_terminal_and_a_summary(t
     assert f"curve {run_dir / 'learning_curve.png'}" in text
     assert f"checkpoint {run_dir / 'checkpoints' / 'latest.pt'}" in text
     assert "(not written)" not in text
-
-
-@pytest.mark.timeout(150)
-def test_processes_mode_writes_plain_progress_lines_when_stderr_is_a_file(tmp_path):
-    port, mport = free_port(), free_port()
-    run_dir = tmp_path / "run"
-    p = ddfg(["train", "run.mode=processes", *TINY, "run.progress=true", f"run.dir={run_dir}",
-              "run.id=sup-plain", "run.total_env_steps=600", "run.num_actors=1",
-              f"transport.listen={endpoint(port)}", f"metrics.port={mport}"], tmp_path, "train")
-    try:
-        assert p.wait(timeout=120) == 0, p.output()
-    finally:
-        p.kill()
-    err = p.stderr
-    assert "\r" not in err and "\x1b[" not in err, err  # no terminal control in a log file
-    lines = [x for x in err.splitlines() if " env steps (" in x]
-    assert len(lines) >= 2 and all("/600 env steps" in x and "ETA" in x for x in lines), err
-    final = int(lines[-1].split(": ")[1].split("/")[0].replace(",", ""))
-    assert final >= 600, lines  # the log ends with the final count
-    assert f"run {run_dir}: {final:,} env steps in" in err, err

@@ -19,11 +19,13 @@ TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15",
         "algo.graph_policy=learned"]
 
 
-def _learner(overlap: bool) -> Learner:
-    cfg = C.load_config(None, TINY + [f"algo.overlap_graph_update={str(overlap).lower()}"])
+def _learner(overlap: bool = True, *extra: str, episodes: int = 8) -> Learner:
+    """A learner of TINY (+ ``extra``) that holds ``episodes`` random-policy episodes."""
+    cfg = C.load_config(None, TINY + [f"algo.overlap_graph_update={str(overlap).lower()}",
+                                      *extra])
     lr = Learner(cfg, env_spec(cfg))
     worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
-    while lr.episodes < 8:
+    while lr.episodes < episodes:
         for ep in worker.step():
             lr.insert(ep)
     return lr
@@ -94,12 +96,7 @@ def test_no_update_before_the_warmup_episodes_are_in_the_q_replay():
 def test_the_graph_policy_trains_only_from_graph_train_start():
     moved = {}
     for start in (0, 10**9):
-        cfg = C.load_config(None, TINY + [f"algo.graph_train_start={start}"])
-        lr = Learner(cfg, env_spec(cfg))
-        worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
-        while lr.episodes < 8:
-            for ep in worker.step():
-                lr.insert(ep)
+        lr = _learner(True, f"algo.graph_train_start={start}")
         before = _params(lr.algo.net.graph)
         lr.train_round()
         moved[start] = any(not torch.equal(a, b)
@@ -111,12 +108,7 @@ def test_the_graph_policy_trains_only_from_graph_train_start():
 def test_round_stats_carry_the_share_of_factors_of_each_order():
     """Uniform graph, N = 3, Dmax = 3: a factor's 3 draws hold 1, 2 or 3 distinct agents
     with probability 3/27, 18/27 and 6/27."""
-    cfg = C.load_config(None, TINY + ["algo.graph_policy=random"])
-    lr = Learner(cfg, env_spec(cfg))
-    worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
-    while lr.episodes < 32:
-        for ep in worker.step():
-            lr.insert(ep)
+    lr = _learner(True, "algo.graph_policy=random", episodes=32)
     stats = lr.train_round()
     got = [stats[f"factor_order_{d}"] for d in (1, 2, 3)]
     assert sum(got) == pytest.approx(1.0)

@@ -1,11 +1,13 @@
 # DDFG as a compose stack: a Zenoh router, one learner, N actors, Prometheus, and Grafana
 # (optional profile). One image, ddfg:latest (deploy/Dockerfile), runs every ddfg role.
 #
-#   deploy/build-images.sh                  # the images, with no registry (docs/deploy.md)
-#   docker compose up -d                    # docker-compose up -d with compose v1
+#   docker compose up -d                    # builds ddfg:latest (python:3.11-slim, CPU torch
+#                                           # from PyTorch's index, PyPI), pulls prometheus
 #   ACTORS=4 docker compose up -d           # or: docker compose up -d --scale actor=4
-#   docker compose --profile grafana up -d  # with Grafana (needs a grafana image)
-#   make compose-test                       # bounded smoke test of this file
+#   docker compose --profile grafana up -d  # with Grafana
+#   # offline (no registry): images from deploy/build-images.sh, then
+#   COMPOSE_FILE=docker-compose.yml:deploy/compose-offline.yml docker compose up -d
+#   make compose-test                       # bounded smoke test, through the offline path
 #
 # Environment: RUN_ID (compose), ACTORS (2), DDFG_CONFIG (deploy/configs/compose.yaml, a
 # path inside the image), ZENOH_USER / ZENOH_PASSWORD (empty: no auth; the router side is
@@ -13,6 +15,7 @@
 # ROUTER_BIND / ROUTER_PORT (127.0.0.1 / 7447), PROMETHEUS_BIND / PROMETHEUS_PORT
 # (127.0.0.1 / 9090), GRAFANA_BIND / GRAFANA_PORT (127.0.0.1 / 3000).
 # Published ports bind to loopback unless the *_BIND variables say otherwise.
+# With Compose v1 write docker-compose for docker compose.
 
 x-ddfg: &ddfg
   image: ${DDFG_IMAGE:-ddfg:latest}
@@ -75,9 +78,8 @@ services:
     restart: on-failure
 
   prometheus:
-    image: ${PROMETHEUS_IMAGE:-ddfg-prometheus:bookworm}
-    build:
-      context: deploy/prometheus
+    # the public image; deploy/compose-offline.yml swaps in one built from Debian's package
+    image: ${PROMETHEUS_IMAGE:-prom/prometheus:v2.53.0}
     networks: [ddfg]
     volumes:
       - ${PROMETHEUS_CONFIG:-./deploy/prometheus.yml}:/etc/prometheus/prometheus.yml:ro
@@ -88,8 +90,8 @@ services:
     restart: unless-stopped
 
   grafana:
-    # Not in Debian and no image registry on the build machines: optional, started with
-    # `--profile grafana` where the image can be had. Provisioned datasource + dashboard.
+    # Optional (`--profile grafana`): the public image, provisioned datasource + dashboard.
+    # Not in Debian, so the offline path has none unless GRAFANA_IMAGE names a local one.
     image: ${GRAFANA_IMAGE:-grafana/grafana-oss:10.4.2}
     profiles: [grafana]
     networks: [ddfg]

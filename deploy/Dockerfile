@@ -1,27 +1,53 @@
 # DDFG service image: one image for every role, entry point `ddfg`
 # (ddfg router | ddfg learner | ddfg actor | ddfg train | ddfg eval | ...).
 #
-# Nothing is downloaded while building: the Python dependencies come from a local wheelhouse
-# (deploy/wheelhouse, made by deploy/build-images.sh with torch==2.13.0 = the CPU build on
-# this machine's disk, never a CUDA torch) and are installed with
-# `pip install --no-index --find-links /wheelhouse`. The base is a Debian bookworm image with
-# python3 (3.11, matching the cp311 torch wheel); where no registry is reachable,
-# deploy/build-base.sh makes a stand-in of it with debootstrap + docker import.
+# Two ways to get the Python dependencies, picked by build arguments (docs/deploy.md, "Images"):
 #
-# Build (context = repository root; build-images.sh sends only the files needed):
-#   deploy/build-images.sh                       # wheelhouse + base + this image
-#   docker build -f deploy/Dockerfile -t ddfg:latest .
-#   docker build --build-arg WHEELHOUSE=/path/in/context --build-arg BASE_IMAGE=debian:bookworm ...
-ARG BASE_IMAGE=ddfg-base:bookworm
+# - DEPS=index (the default, what `docker compose up` builds anywhere with Docker and
+#   internet): the public python:3.11-slim-bookworm base, torch from PyTorch's own CPU wheel
+#   index (never a CUDA build), everything else from PyPI, pinned as in pyproject.toml (the
+#   list is read from pyproject.toml while building, so the two cannot drift apart).
+# - DEPS=wheelhouse (offline, what deploy/build-images.sh and `make compose-test` build):
+#   nothing is downloaded; the dependencies come from a local wheelhouse (deploy/wheelhouse,
+#   made by build-images.sh) through `pip install --no-index --find-links`, on a Debian
+#   bookworm base with python3 3.11 (a stand-in made by deploy/build-base.sh where no image
+#   registry is reachable). The build context must then hold the wheelhouse
+#   (build-images.sh sends it; .dockerignore keeps it out of a plain `docker build .`).
+#
+# Build (context = repository root):
+#   docker compose build                                   # or: docker build -f deploy/Dockerfile -t ddfg:latest .
+#   deploy/build-images.sh                                 # offline: wheelhouse + base + this image
+#   docker build --build-arg DEPS=wheelhouse --build-arg WHEELHOUSE=deploy/wheelhouse \
+#                --build-arg BASE_IMAGE=ddfg-base:bookworm ...
+ARG BASE_IMAGE=python:3.11-slim-bookworm
 
-# --- stage 1: the virtual environment, from the wheelhouse only --------------------------
+# --- stage 1: the virtual environment -----------------------------------------------------
 FROM ${BASE_IMAGE} AS deps
-ARG WHEELHOUSE=deploy/wheelhouse
+ARG DEPS=index
+# PyTorch's CPU wheels (torch==X there resolves to X+cpu, with no nvidia-* wheels)
+ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
+# deploy/no-wheelhouse: a committed, empty stand-in, so that the COPY below works on every
+# builder (the legacy one builds all stages) when no wheelhouse is in the context
+ARG WHEELHOUSE=deploy/no-wheelhouse
+COPY pyproject.toml /src/pyproject.toml
 COPY ${WHEELHOUSE}/ /wheelhouse/
-RUN python3 -m venv /opt/venv \
- && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links /wheelhouse \
-        --disable-pip-version-check -q -r /wheelhouse/requirements.txt \
- && /opt/venv/bin/python -c "import torch; assert '+cpu' in torch.__version__ or not torch.version.cuda, torch.__version__"
+RUN set -e; python3 -m venv /opt/venv; pip=/opt/venv/bin/pip; \
+    case "$DEPS" in \
+    index) \
+      /opt/venv/bin/python -c "import tomllib; d = tomllib.load(open('/src/pyproject.toml', 'rb'))['project']['dependencies']; print('\n'.join(d + ['setuptools>=64']))" >/tmp/requirements.txt; \
+      torch=$(grep '^torch==' /tmp/requirements.txt); \
+      $pip install --no-cache-dir --disable-pip-version-check -q --index-url "$TORCH_INDEX" "$torch"; \
+      $pip install --no-cache-dir --disable-pip-version-check -q -r /tmp/requirements.txt ;; \
+    wheelhouse) \
+      [ -f /wheelhouse/requirements.txt ] || { \
+        echo "DEPS=wheelhouse: no requirements.txt in the wheelhouse; run deploy/build-images.sh" >&2; exit 1; }; \
+      $pip install --no-cache-dir --no-index --find-links /wheelhouse \
+          --disable-pip-version-check -q -r /wheelhouse/requirements.txt ;; \
+    *) echo "DEPS must be index or wheelhouse, got '$DEPS'" >&2; exit 1 ;; \
+    esac; \
+    /opt/venv/bin/python -c "import torch; assert '+cpu' in torch.__version__ or not torch.version.cuda, torch.__version__"; \
+    if /opt/venv/bin/pip list 2>/dev/null | grep -qiE '^(nvidia|triton)'; then \
+      echo "refusing: CUDA packages were installed" >&2; exit 1; fi
 
 # --- stage 2: the runtime image (no wheelhouse inside) ------------------------------------
 FROM ${BASE_IMAGE}

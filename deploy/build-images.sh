@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Build the images docker-compose.yml runs, with no image registry and no CUDA download:
+# The offline path: build the images docker-compose.yml runs (with deploy/compose-offline.yml),
+# with no image registry and no CUDA download:
 #   1. the stand-in Debian bookworm base (deploy/build-base.sh) when it is missing;
 #   2. deploy/wheelhouse/: the project's dependencies (from pyproject.toml) as cp311 wheels,
 #      torch==2.13.0 resolving to the CPU build on this machine's disk; refused if any
 #      CUDA wheel (nvidia-*) was resolved;
-#   3. ddfg:latest from deploy/Dockerfile, with `--network none` and a context of only the
-#      files it copies (no .venv, runs/, .git), installed with pip --no-index;
+#   3. ddfg:latest from deploy/Dockerfile with DEPS=wheelhouse, `--network none` and a context
+#      of only the files it copies (no .venv, runs/, .git), installed with pip --no-index;
 #   4. ddfg-prometheus:bookworm from deploy/prometheus/Dockerfile (Debian's prometheus).
 #
 #   deploy/build-images.sh [--no-prometheus]
@@ -70,7 +71,8 @@ log "docker build $DDFG_IMAGE (--network none; context: ${files[*]})"
 build_log=${TMPDIR:-/tmp}/ddfg-image-build.log
 if ! tar -c --exclude=__pycache__ --exclude='*.pyc' "${files[@]}" \
     | $DOCKER build --network none -f deploy/Dockerfile \
-        --build-arg BASE_IMAGE="$BASE_IMAGE" -t "$DDFG_IMAGE" - >"$build_log" 2>&1; then
+        --build-arg BASE_IMAGE="$BASE_IMAGE" --build-arg DEPS=wheelhouse \
+        --build-arg WHEELHOUSE="$WHEELHOUSE" -t "$DDFG_IMAGE" - >"$build_log" 2>&1; then
     tail -n 40 "$build_log" >&2
     log "docker build $DDFG_IMAGE failed (full log: $build_log)"
     exit 1

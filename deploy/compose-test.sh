@@ -3,8 +3,9 @@
 #
 #  1. installs Debian's docker.io / docker-compose when missing; starts dockerd when none
 #     answers (if it cannot start, says exactly that and exits non-zero);
-#  2. builds the images (deploy/build-images.sh: stand-in base, local wheelhouse with the
-#     CPU torch, `docker build --network none`, Prometheus from Debian's package);
+#  2. builds the images through the offline path (deploy/build-images.sh: stand-in base,
+#     local wheelhouse with the CPU torch, `docker build --network none`, Prometheus from
+#     Debian's package) and runs them with deploy/compose-offline.yml;
 #  3. brings the stack up (router, learner, $ACTORS actors, prometheus) with the tiny
 #     deploy/configs/compose-smoke.yaml, as its own compose project, ports on 127.0.0.1;
 #  4. checks through Prometheus' HTTP API: the learner is scraped, >= ACTORS actors alive,
@@ -92,6 +93,8 @@ bounded
 # --- 3. the stack --------------------------------------------------------------------------
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 export COMPOSE_PROJECT_NAME=ddfgsmoke$$
+# the offline path: images from build-images.sh, Prometheus from Debian's package
+export COMPOSE_FILE=docker-compose.yml:deploy/compose-offline.yml
 export RUN_ID=smoke-$(date +%Y%m%d-%H%M%S)
 export DDFG_CONFIG=deploy/configs/compose-smoke.yaml
 export PROMETHEUS_CONFIG=./deploy/prometheus-smoke.yml

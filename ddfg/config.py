@@ -140,6 +140,11 @@ class AlgoConfig:
     """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
     under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
     behind the paper's curves). false: V trains on detached states, its own optimiser."""
+    td_over_weight: float = 1.0
+    """Weight of the squared TD error where Q_tot lies above its target (1: plain MSE, the
+    paper). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the failures of
+    a miscoordinated joint action pull its value down slower than its successes lift it,
+    so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w))."""
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the
@@ -184,7 +189,7 @@ ALGO_KEYS: dict[str, set[str]] = {
         "hyper_condition", "hyper_hidden", "graph_embed", "lr_v", "lr_graph",
         "grad_clip_graph", "gae_lambda", "ppo_clip", "ppo_epochs", "entropy_coef",
         "overlap_graph_update", "cp_root", "v_shared_rnn", "graph_init_gain",
-        "graph_train_start", "maxplus_variant")},
+        "graph_train_start", "maxplus_variant", "td_over_weight")},
     "cp_rank": _CG,
     "maxplus_iterations": {"ddfg", "dcg", "casec"},
     "maxplus_damping": {"ddfg", "dcg", "casec"},
@@ -474,6 +479,7 @@ def validate(cfg: Config) -> None:
     check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
     check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
     check(a.graph_init_gain >= 0, "algo.graph_init_gain", "must be >= 0")
+    check(0 < a.td_over_weight <= 1, "algo.td_over_weight", "must be in (0, 1]")
     check(a.graph_train_start >= 0, "algo.graph_train_start", "must be >= 0")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")

@@ -224,7 +224,10 @@ class DDFG(Algorithm):
             v_next, _ = factor_v(self.target_v, h_t, groups, f.n_factors, f.scale)
             y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
         td = q - y
-        loss_q = masked_mean(td.pow(2), mask)
+        if a.td_over_weight != 1.0:  # optimistic: overestimates (td > 0) weigh less
+            loss_q = masked_mean(torch.where(td > 0, a.td_over_weight, 1.0) * td.pow(2), mask)
+        else:
+            loss_q = masked_mean(td.pow(2), mask)
         h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
         v, _ = factor_v(self.vheads, h_v.reshape(G, N, H), groups, f.n_factors, f.scale)
         loss_v = masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), mask)

@@ -107,3 +107,25 @@ def test_cp_root_off_gives_raw_products():
     table_raw = FactorHeads.dense(raw.cp_of(h, agents))
     table_root = FactorHeads.dense(rooted.cp_of(h, agents))
     assert table_raw.abs().max() < 0.1 * table_root.abs().max()
+
+
+def test_td_over_weight_fits_an_upper_expectile_of_the_same_targets():
+    """``algo.td_over_weight < 1``: trained on the same fixed batch with the same (frozen)
+    target net, Q_tot ends above the plain-MSE fit, since errors where Q_tot is above its
+    target weigh less; 1 is the plain MSE loss."""
+    batch = None
+    taken, first = {}, {}
+    for w in (1.0, 0.25):
+        torch.manual_seed(0)
+        cfg = C.load_config(None, [*TINY, "algo.graph_policy=random", f"algo.td_over_weight={w}"])
+        algo, b = tiny_batch(cfg)
+        batch = b if batch is None else batch  # one batch for both
+        first[w] = algo.update(batch)["loss_q"]  # same params, same batch
+        for _ in range(60):
+            stats = algo.update(batch)
+        taken[w] = stats["q_taken_mean"]
+        assert np.isfinite(stats["loss_q"])
+    assert first[0.25] < first[1.0], first  # the over-target errors count a quarter
+    assert taken[0.25] > taken[1.0], taken
+    with pytest.raises(ValueError, match="algo.td_over_weight"):
+        C.load_config(None, ["algo.td_over_weight=0"])

@@ -12,6 +12,7 @@ lines. The document gets a header describing the machine, then one table per mod
                                              # replaced, the other sections are kept
     python -m bench.run_all --no-write       # print only
     python -m bench.run_all --quiet-wait 120 # shared machine: wait for idle before each
+    python -m bench.run_all --baseline c9a2fa3 --only update   # side by side with a rev
 
 The figures kept in the document (a JSON comment at its end) let ``--only`` re-render the
 other sections unchanged. Timings are wall-clock medians on a possibly shared machine: each
@@ -34,6 +35,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from bench import side_by_side
 from bench.common import JsonReport, run_child
 
 MODULES = ["bench_env", "bench_maxplus", "bench_policy", "bench_update", "bench_memory",
@@ -359,6 +361,14 @@ def main(argv: list[str] | None = None) -> int:
         help="before each module, wait up to S seconds for the machine to be "
         "idle (other processes < 0.3 cores); for shared machines",
     )
+    ap.add_argument(
+        "--baseline",
+        metavar="REV",
+        help="run the modules side by side on a git worktree of REV and on the working "
+        "tree, alternating, and write their ratios (bench/side_by_side.py)",
+    )
+    ap.add_argument("--rounds", type=int, default=2, metavar="R",
+                    help="with --baseline: runs of each module per tree (default 2)")
     ap.add_argument("--child", metavar="NAME", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -367,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     names = [_resolve(n) for n in args.only] if args.only else list(MODULES)
+    if args.baseline:
+        return _side_by_side(args, names)
     results = load_previous(args.output)
     if not args.only:  # a full run redoes every section but the optional ones' (kept)
         results = {k: v for k, v in results.items() if k in OPTIONAL}
@@ -392,9 +404,38 @@ def main(argv: list[str] | None = None) -> int:
     print(f"total {time.perf_counter() - t_all:.1f} s", file=sys.stderr)
     if not args.no_write:
         args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(render(machine(), results))
+        doc = render(machine(), results)
+        try:  # keep the last side-by-side section (make bench BASELINE=...)
+            kept = side_by_side.existing(args.output.read_text())
+        except OSError:
+            kept = None
+        args.output.write_text(side_by_side.splice(doc, kept) if kept else doc)
         print(f"wrote {args.output}", file=sys.stderr)
     return 1 if any(results[n]["error"] for n in names) else 0
+
+
+def _side_by_side(args, names: list[str]) -> int:
+    if args.rounds < 1:
+        raise SystemExit("--rounds: must be >= 1")
+    if args.quiet_wait > 0:
+        wait_for_quiet(args.quiet_wait)
+    res = side_by_side.run(names, args.baseline, args.rounds, TIMEOUTS, MODULE_TIMEOUT_S,
+                           log=lambda m: print(m, file=sys.stderr, flush=True))
+    for name, m in res["modules"].items():
+        for r in m["rows"]:
+            ratio = "" if r["better"] is None else f"x{r['better']:.2f}"
+            print(f"  {r['name']:48s} {fmt(r['base']):>10s} -> {fmt(r['new']):>10s} "
+                  f"{r['unit']} {ratio}", flush=True)
+        for e in m["errors"]:
+            print(f"  FAILED {name}: {e}", file=sys.stderr, flush=True)
+    if not args.no_write:
+        try:
+            doc = args.output.read_text()
+        except OSError:
+            doc = "# Benchmarks\n"
+        args.output.write_text(side_by_side.splice(doc, side_by_side.render(res, machine())))
+        print(f"wrote the side-by-side section of {args.output}", file=sys.stderr)
+    return 1 if any(m["errors"] for m in res["modules"].values()) else 0
 
 
 if __name__ == "__main__":

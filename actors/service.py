@@ -41,13 +41,25 @@ def actor_transport(cfg: C.Config) -> ZenohTransport:
     endpoint = t.connect or t.listen
     if not endpoint:
         raise C.ConfigError("an actor needs transport.connect (or transport.listen)")
-    return ZenohTransport(mode="client", connect=endpoint, user=t.user, password=t.password,
-                          tls=t.tls or None, connect_deadline_s=t.connect_deadline_s)
+    return ZenohTransport(
+        mode="client",
+        connect=endpoint,
+        user=t.user,
+        password=t.password,
+        tls=t.tls or None,
+        connect_deadline_s=t.connect_deadline_s,
+    )
 
 
 class ActorService:
-    def __init__(self, cfg: C.Config, actor_id: int, incarnation: int, transport,
-                 stop: threading.Event | None = None):
+    def __init__(
+        self,
+        cfg: C.Config,
+        actor_id: int,
+        incarnation: int,
+        transport,
+        stop: threading.Event | None = None,
+    ):
         from ddfg.algos import build
         from ddfg.runner import env_spec, make_actor
 
@@ -129,8 +141,11 @@ class ActorService:
             return
         try:
             if self._apply(data, fresh_learner=True):
-                log.info("actor %d: the learner is back; weights version %d",
-                         self.actor_id, self.worker.weights_version)
+                log.info(
+                    "actor %d: the learner is back; weights version %d",
+                    self.actor_id,
+                    self.worker.weights_version,
+                )
         except ProtocolError as e:
             self.rejected_weights += 1
             log.warning("actor %d: rejected weights (%s)", self.actor_id, e)
@@ -153,8 +168,9 @@ class ActorService:
                 self._learner_joined.set()
             self.learner_alive = alive
             if not alive:
-                log.warning("actor %d: the learner is gone; pausing until it is back",
-                            self.actor_id)
+                log.warning(
+                    "actor %d: the learner is gone; pausing until it is back", self.actor_id
+                )
 
     def _on_any_learner(self, key: str, alive: bool) -> None:
         try:
@@ -194,8 +210,9 @@ class ActorService:
         alive (another ``run.id``); ``TimeoutError`` after ``deadline_s`` without weights."""
         t0, wait = time.monotonic(), 0.2
         # every learner reachable from here, whatever its run: names the right run.id
-        watch = self.transport.watch_liveliness(f"{keys.PREFIX}/*/alive/learner/*",
-                                                self._on_any_learner)
+        watch = self.transport.watch_liveliness(
+            f"{keys.PREFIX}/*/alive/learner/*", self._on_any_learner
+        )
         try:
             while not self.stop.is_set():
                 data = self.transport.get(keys.weights_latest(self.run), timeout_s=2.0)
@@ -208,7 +225,8 @@ class ActorService:
                             raise C.ConfigError(
                                 f"actor {self.actor_id}: the learner's weights do not fit this "
                                 f"actor's policy ({e}); start it with the learner's env and "
-                                "algo config") from None
+                                "algo config"
+                            ) from None
                         log.warning("actor %d: rejected weights (%s)", self.actor_id, e)
                 waited = time.monotonic() - t0
                 with self._lock:
@@ -217,14 +235,19 @@ class ActorService:
                     raise C.ConfigError(
                         f"actor {self.actor_id}: run.id {self.run!r} has no learner at "
                         f"{self._where()}, but run.id {', '.join(map(repr, others))} has one "
-                        "there: give the actor the learner's run.id")
+                        "there: give the actor the learner's run.id"
+                    )
                 if waited > deadline_s:
                     raise TimeoutError(
                         f"actor {self.actor_id}: no weights from a learner of run.id "
                         f"{self.run!r} on {keys.weights_latest(self.run)} at {self._where()} "
-                        f"after {deadline_s:g}s (transport.connect_deadline_s)")
-                log.info("actor %d: waiting for the learner's weights (retry in %.1fs)",
-                         self.actor_id, wait)
+                        f"after {deadline_s:g}s (transport.connect_deadline_s)"
+                    )
+                log.info(
+                    "actor %d: waiting for the learner's weights (retry in %.1fs)",
+                    self.actor_id,
+                    wait,
+                )
                 self.stop.wait(wait)
                 wait = min(2 * wait, 5.0)
         finally:
@@ -284,9 +307,15 @@ class ActorService:
         w = self.worker
         rate = (w.env_steps - self._steps0) / max(time.monotonic() - self._t0, 1e-9)
         r = self._returns
-        msg = Stats(run=self.run, sender=self.sender, env_steps_per_s=float(rate),
-                    episodes=w.episodes, weights_version=w.weights_version,
-                    mean_return=float(sum(r) / len(r)) if r else 0.0, queue_len=0)
+        msg = Stats(
+            run=self.run,
+            sender=self.sender,
+            env_steps_per_s=float(rate),
+            episodes=w.episodes,
+            weights_version=w.weights_version,
+            mean_return=float(sum(r) / len(r)) if r else 0.0,
+            queue_len=0,
+        )
         self.transport.put(keys.stats(self.run, self.actor_id), encode(msg), block=False)
 
 

@@ -53,9 +53,18 @@ def linear_epsilon(start: float, finish: float, anneal_steps: int) -> Callable[[
 class ActorWorker:
     """Steps a batch env with a policy; ``step()`` returns the episodes that just ended."""
 
-    def __init__(self, env, policy: Policy, *, actor_id: int = 0, incarnation: int = 0,
-                 seed: int = 0, epsilon: Callable[[int], float] | float = 0.0,
-                 greedy_graph: bool = False, stagger: bool = False):
+    def __init__(
+        self,
+        env,
+        policy: Policy,
+        *,
+        actor_id: int = 0,
+        incarnation: int = 0,
+        seed: int = 0,
+        epsilon: Callable[[int], float] | float = 0.0,
+        greedy_graph: bool = False,
+        stagger: bool = False,
+    ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
         envs end their episodes spread over time, not all in the same step: the learner
@@ -115,13 +124,28 @@ class ActorWorker:
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
         eps = self.epsilon(self.global_env_steps)
-        out = self.policy.act(self.obs, self.state, self.avail, self.alive, self.prev,
-                              self.hidden, epsilon=eps, greedy_graph=self.greedy_graph,
-                              generator=self.gen)
+        out = self.policy.act(
+            self.obs,
+            self.state,
+            self.avail,
+            self.alive,
+            self.prev,
+            self.hidden,
+            epsilon=eps,
+            greedy_graph=self.greedy_graph,
+            generator=self.gen,
+        )
         actions = out.actions.numpy()
         all_envs = np.arange(self.B)
-        self._record_obs(all_envs, self.obs, self.state, self.avail, self.alive,
-                         out.adjacency.numpy(), out.logp.numpy())
+        self._record_obs(
+            all_envs,
+            self.obs,
+            self.state,
+            self.avail,
+            self.alive,
+            out.adjacency.numpy(),
+            out.logp.numpy(),
+        )
         obs, state, avail, reward, term, trunc = self.env.step(actions)
         self.b_actions[all_envs, self.t] = actions
         self.b_rewards[all_envs, self.t] = reward
@@ -140,9 +164,17 @@ class ActorWorker:
         # The final observation's graph is stored too: the Q target bootstraps through a
         # time-limit truncation with the next-step graph.
         d = torch.from_numpy(done)
-        fin = self.policy.act(obs[done], state[done], avail[done], self.alive[done],
-                              self.prev[d], self.hidden[d], epsilon=0.0,
-                              greedy_graph=self.greedy_graph, generator=self.gen)
+        fin = self.policy.act(
+            obs[done],
+            state[done],
+            avail[done],
+            self.alive[done],
+            self.prev[d],
+            self.hidden[d],
+            epsilon=0.0,
+            greedy_graph=self.greedy_graph,
+            generator=self.gen,
+        )
         adj_full = np.zeros((self.B, self.N, self.M), dtype=bool)
         logp_full = np.zeros((self.B, self.M), dtype=np.float32)
         adj_full[done], logp_full[done] = fin.adjacency.numpy(), fin.logp.numpy()
@@ -165,18 +197,28 @@ class ActorWorker:
         self.seq += 1
         self.episodes += 1
         return EpisodeRecord(
-            obs=self.b_obs[i, : T + 1].copy(), state=self.b_state[i, : T + 1].copy(),
-            avail=self.b_avail[i, : T + 1].copy(), alive=self.b_alive[i, : T + 1].copy(),
-            actions=self.b_actions[i, :T].copy(), rewards=rewards,
-            adjacency=self.b_adj[i, : T + 1].copy(), graph_logp=self.b_logp[i, : T + 1].copy(),
-            terminated=terminated, episode_return=float(rewards.sum()), env_steps=T,
-            weights_version=self.weights_version, actor_id=self.actor_id,
-            incarnation=self.incarnation, seq=self.seq, seed=self.seed,
+            obs=self.b_obs[i, : T + 1].copy(),
+            state=self.b_state[i, : T + 1].copy(),
+            avail=self.b_avail[i, : T + 1].copy(),
+            alive=self.b_alive[i, : T + 1].copy(),
+            actions=self.b_actions[i, :T].copy(),
+            rewards=rewards,
+            adjacency=self.b_adj[i, : T + 1].copy(),
+            graph_logp=self.b_logp[i, : T + 1].copy(),
+            terminated=terminated,
+            episode_return=float(rewards.sum()),
+            env_steps=T,
+            weights_version=self.weights_version,
+            actor_id=self.actor_id,
+            incarnation=self.incarnation,
+            seq=self.seq,
+            seed=self.seed,
         )
 
 
-def evaluate_policy(env, policy: Policy, n_episodes: int, *, seed: int = 0,
-                    greedy_graph: bool = True) -> dict[str, float]:
+def evaluate_policy(
+    env, policy: Policy, n_episodes: int, *, seed: int = 0, greedy_graph: bool = True
+) -> dict[str, float]:
     """Greedy evaluation: epsilon 0, the most probable graph; the first episode of each env."""
     if env.n_envs < n_episodes:
         raise ValueError(f"eval env has {env.n_envs} envs, need {n_episodes}")
@@ -191,14 +233,19 @@ def evaluate_policy(env, policy: Policy, n_episodes: int, *, seed: int = 0,
             if env_i not in returns:
                 returns[env_i], lengths[env_i] = rec.episode_return, rec.env_steps
                 # (kept by the env for its last finished episode, through the reset)
-                metrics[env_i] = {k: float(v[env_i]) for k, v in
-                                  (getattr(env, "episode_metrics", None) or {}).items()}
+                metrics[env_i] = {
+                    k: float(v[env_i])
+                    for k, v in (getattr(env, "episode_metrics", None) or {}).items()
+                }
                 order.append(env_i)
     first = order[:n_episodes]
     vals = np.array([returns[i] for i in first])
     lens = np.array([lengths[i] for i in first])
-    out = {"test_return_mean": float(vals.mean()), "test_return_std": float(vals.std()),
-           "test_length_mean": float(lens.mean())}
+    out = {
+        "test_return_mean": float(vals.mean()),
+        "test_return_std": float(vals.std()),
+        "test_length_mean": float(lens.mean()),
+    }
     for k in sorted({k for i in first for k in metrics[i]}):
         v = np.array([metrics[i].get(k, np.nan) for i in first], dtype=float)
         if np.isfinite(v).any():

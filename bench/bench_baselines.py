@@ -26,8 +26,7 @@ def run(report, algos=None) -> None:
 
     env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     for name in algos or known():
-        relay(run_child("bench.bench_baselines", ["--algo", name], env=env, timeout=400),
-              report)
+        relay(run_child("bench.bench_baselines", ["--algo", name], env=env, timeout=400), report)
 
 
 def measure(name: str, report) -> None:
@@ -54,23 +53,35 @@ def measure(name: str, report) -> None:
 
     with LoadMeter() as load:
         act_ms = time_ms(act, ACT_REPS, warmup=5)
-    report(f"baselines/{name}/act_ms", med(act_ms), "ms",
-           f"16 envs, 1 thread, {spread(act_ms)}; {load.note()}")
+    report(
+        f"baselines/{name}/act_ms",
+        med(act_ms),
+        "ms",
+        f"16 envs, 1 thread, {spread(act_ms)}; {load.note()}",
+    )
     worker = make_worker(cfg, policy, 16, seed=0, epsilon=1.0)
     for ep in generate_episodes(worker, 16):
         learner.insert(ep)
     batch = learner.q_replay.sample(8)
     with LoadMeter() as load:
         upd = time_ms(lambda: algo.update(batch), UPDATE_REPS, warmup=1)
-    report(f"baselines/{name}/update_ms", med(upd), "ms",
-           f"8 episodes x 200 steps, 1 thread, {spread(upd)}; {load.note()}")
+    report(
+        f"baselines/{name}/update_ms",
+        med(upd),
+        "ms",
+        f"8 episodes x 200 steps, 1 thread, {spread(upd)}; {load.note()}",
+    )
     if learner.graph_buffer is not None and algo.uses_graph_buffer:
         gb = learner.graph_buffer.latest()
         with LoadMeter() as load:
             g = time_ms(lambda: algo.graph_update(gb), 3, warmup=1)
-        report(f"baselines/{name}/graph_update_ms", med(g), "ms",
-               f"{algo.cfg.algo.ppo_epochs} PPO epochs on the last 8 episodes, "
-               f"{spread(g)}; {load.note()}")
+        report(
+            f"baselines/{name}/graph_update_ms",
+            med(g),
+            "ms",
+            f"{algo.cfg.algo.ppo_epochs} PPO epochs on the last 8 episodes, "
+            f"{spread(g)}; {load.note()}",
+        )
 
 
 def main() -> None:

@@ -33,8 +33,9 @@ ENVS = {  # env.name -> (module it needs, note)
 }
 
 
-def env_steps_per_s(name: str, n_envs: int = N_ENVS, seconds: float = SECONDS,
-                    seed: int = 0) -> tuple[float, float]:
+def env_steps_per_s(
+    name: str, n_envs: int = N_ENVS, seconds: float = SECONDS, seed: int = 0
+) -> tuple[float, float]:
     """(env steps/s, build + first reset seconds) of ``env.name=name`` at ``n_envs``."""
     from ddfg.config import load_config
     from ddfg.envs.registry import make_batch_env
@@ -63,11 +64,21 @@ def training_steps_per_s(name: str, steps: int = TRAIN_STEPS) -> float:
     from learner.metrics import read_jsonl
 
     with tempfile.TemporaryDirectory(prefix="ddfg-bench-envs-") as tmp:
-        cfg = load_config(None, [*LEARNED, f"env.name={name}", "run.mode=local",
-                                 "run.progress=false",
-                                 f"run.total_env_steps={steps}", f"run.dir={tmp}/run",
-                                 "eval.every_env_steps=100000000", "eval.episodes=1",
-                                 "metrics.port=0", "replay.q_episodes=200"])
+        cfg = load_config(
+            None,
+            [
+                *LEARNED,
+                f"env.name={name}",
+                "run.mode=local",
+                "run.progress=false",
+                f"run.total_env_steps={steps}",
+                f"run.dir={tmp}/run",
+                "eval.every_env_steps=100000000",
+                "eval.episodes=1",
+                "metrics.port=0",
+                "replay.q_episodes=200",
+            ],
+        )
         train_local(cfg)
         rows = read_jsonl(f"{tmp}/run/metrics.jsonl")
     last = rows[-1]
@@ -81,12 +92,20 @@ def run(report) -> None:
             print(f"bench_envs: {name} skipped, {module} is not installed", file=sys.stderr)
             continue
         rate, build = env_steps_per_s(name)
-        report(f"envs/{name}_steps_per_s", rate, "env steps/s",
-               f"{note}; {N_ENVS} envs, random available actions")
+        report(
+            f"envs/{name}_steps_per_s",
+            rate,
+            "env steps/s",
+            f"{note}; {N_ENVS} envs, random available actions",
+        )
         report(f"envs/{name}_build_s", build, "s", "build, first reset and step (SMAX: jit)")
-        report(f"envs/{name}_training_steps_per_s", training_steps_per_s(name), "env steps/s",
-               f"DDFG run.mode=local, {TRAIN_STEPS} env steps (acting + the paper's update "
-               "ratio in one process, no evaluation)")
+        report(
+            f"envs/{name}_training_steps_per_s",
+            training_steps_per_s(name),
+            "env steps/s",
+            f"DDFG run.mode=local, {TRAIN_STEPS} env steps (acting + the paper's update "
+            "ratio in one process, no evaluation)",
+        )
 
 
 def main() -> None:

@@ -51,8 +51,12 @@ TARGETS = {
 
 def run(report, actors=ACTORS) -> None:
     for k in actors:
-        relay(run_child("bench.bench_service", ["--actors", str(k)], timeout=WARMUP_S +
-                        WINDOW_S + 240), report)
+        relay(
+            run_child(
+                "bench.bench_service", ["--actors", str(k)], timeout=WARMUP_S + WINDOW_S + 240
+            ),
+            report,
+        )
 
 
 # --- instrumented children (module level: spawn imports them by name) ----------------------
@@ -87,16 +91,20 @@ def timed_learner_main(cfg_dict: dict, resume: bool, progress=None) -> None:
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
-        svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop,
-                           progress=progress)
+        svc = TimedLearner(cfg, resume=resume, transport=transport, stop=stop, progress=progress)
 
         def sample() -> None:
             t0 = time.monotonic()
             while not stop.wait(SOAK_SAMPLE_S if svc.samples else 1.0):
-                svc.samples.append({"t": time.monotonic() - t0, "rss_mb": _rss_mb(),
-                                    "queue": svc.queue.qsize(),
-                                    "pending": svc.loop.learner.pending,
-                                    "env_steps": svc.loop.learner.env_steps})
+                svc.samples.append(
+                    {
+                        "t": time.monotonic() - t0,
+                        "rss_mb": _rss_mb(),
+                        "queue": svc.queue.qsize(),
+                        "pending": svc.loop.learner.pending,
+                        "env_steps": svc.loop.learner.env_steps,
+                    }
+                )
 
         threading.Thread(target=sample, daemon=True).start()
         try:
@@ -124,8 +132,7 @@ def timed_actor_main(cfg_dict: dict, actor_id: int, incarnation: int) -> None:
         def _apply(self, data: bytes, *, fresh_learner: bool = False) -> bool:
             ok = super()._apply(data, fresh_learner=fresh_learner)
             if ok:
-                self.applied.append((self.worker.weights_version, time.monotonic(),
-                                     self.arrived))
+                self.applied.append((self.worker.weights_version, time.monotonic(), self.arrived))
             return ok
 
     _quiet_logging()
@@ -203,8 +210,11 @@ def _scrape(port: int) -> dict[str, float]:
 
 def histogram_median(m0: dict, m1: dict, name: str) -> float:
     """Median of a Prometheus histogram's observations between two scrapes (bucket bound)."""
-    buckets = sorted((float(k.split("le=")[1].rstrip("}")), m1[k] - m0.get(k, 0.0))
-                     for k in m1 if k.startswith(f"{name}_bucket{{"))
+    buckets = sorted(
+        (float(k.split("le=")[1].rstrip("}")), m1[k] - m0.get(k, 0.0))
+        for k in m1
+        if k.startswith(f"{name}_bucket{{")
+    )
     total = buckets[-1][1] if buckets else 0.0
     for le, n in buckets:
         if total > 0 and n >= total / 2:
@@ -220,8 +230,16 @@ def percentile(xs: list[float], q: float) -> float:
     return xs[i]
 
 
-def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0.0,
-          run_dir: str | None = None, overrides: tuple[str, ...] = ()) -> None:
+def drive(
+    k: int,
+    report,
+    *,
+    warmup_s: float,
+    window_s: float,
+    soak_s: float = 0.0,
+    run_dir: str | None = None,
+    overrides: tuple[str, ...] = (),
+) -> None:
     """``run_dir``: train there instead of a temp dir (a new run with the default budget,
     or ``--resume`` of the one there), so a soak is also the start of a real run.
     ``overrides``: extra ``key=value`` settings, for side-by-side trials of a setting."""
@@ -234,23 +252,44 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
     rec_dir.mkdir()
     os.environ[RECORD_ENV] = str(rec_dir)  # spawned children inherit it
     mport = _free_port()
-    launch = ["run.mode=processes", f"run.num_actors={k}",
-              f"transport.listen=tcp/127.0.0.1:{_free_port()}", f"metrics.port={mport}",
-              "run.progress=false", *overrides]
+    launch = [
+        "run.mode=processes",
+        f"run.num_actors={k}",
+        f"transport.listen=tcp/127.0.0.1:{_free_port()}",
+        f"metrics.port={mport}",
+        "run.progress=false",
+        *overrides,
+    ]
     resume = bool(run_dir) and (Path(run_dir) / "config.yaml").exists()
     if resume:
         base = C.Config()
         base.run.dir = run_dir
         cfg = prepare_run(base, resume=True, overrides=launch)
     elif run_dir:
-        cfg = prepare_run(C.load_config(None, [*LEARNED, *launch, f"run.dir={run_dir}",
-                                               f"run.id={Path(run_dir).name}"]), resume=False)
+        cfg = prepare_run(
+            C.load_config(
+                None, [*LEARNED, *launch, f"run.dir={run_dir}", f"run.id={Path(run_dir).name}"]
+            ),
+            resume=False,
+        )
     else:
-        cfg = prepare_run(C.load_config(None, [
-            *LEARNED, *launch, f"run.dir={tmp / 'run'}", f"run.id=bench-{k}a",
-            "run.total_env_steps=1000000000", "checkpoint.every_s=1000000"]), resume=False)
-    launcher = ProcessLauncher(cfg, resume=resume, learner_target=timed_learner_main,
-                               actor_target=timed_actor_main)
+        cfg = prepare_run(
+            C.load_config(
+                None,
+                [
+                    *LEARNED,
+                    *launch,
+                    f"run.dir={tmp / 'run'}",
+                    f"run.id=bench-{k}a",
+                    "run.total_env_steps=1000000000",
+                    "checkpoint.every_s=1000000",
+                ],
+            ),
+            resume=False,
+        )
+    launcher = ProcessLauncher(
+        cfg, resume=resume, learner_target=timed_learner_main, actor_target=timed_actor_main
+    )
     tag = f"service/{k}a" if not soak_s else "soak/4a"
     launcher.start()
     try:
@@ -278,14 +317,20 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
     updates = m1["ddfg_learner_updates_total"] - m0["ddfg_learner_updates_total"]
     own = (cpu1 - cpu0) / wall
     subs = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(marks, marks[1:])]
-    note = (f"{k} actors x {cfg.run.envs_per_actor} envs, {wall:.0f} s window after "
-            f"{warmup_s:.0f} s warm-up; {updates:.0f} gradient steps; the learner's own "
-            f"metric; {len(subs)} sub-windows of {wall / len(subs):.0f} s: "
-            f"{min(subs):.0f} .. {max(subs):.0f}; the service used {own:.1f} cores, other "
-            f"processes {max(0.0, load.other_cores - own):.1f}")
+    note = (
+        f"{k} actors x {cfg.run.envs_per_actor} envs, {wall:.0f} s window after "
+        f"{warmup_s:.0f} s warm-up; {updates:.0f} gradient steps; the learner's own "
+        f"metric; {len(subs)} sub-windows of {wall / len(subs):.0f} s: "
+        f"{min(subs):.0f} .. {max(subs):.0f}; the service used {own:.1f} cores, other "
+        f"processes {max(0.0, load.other_cores - own):.1f}"
+    )
     report(f"{tag}/env_steps_per_s", steps / wall, "env steps/s", note)
-    report(f"{tag}/policy_lag_median", histogram_median(m0, m1, "ddfg_policy_lag"),
-           "versions", "median of ddfg_policy_lag over the window (bucket bound)")
+    report(
+        f"{tag}/policy_lag_median",
+        histogram_median(m0, m1, "ddfg_policy_lag"),
+        "versions",
+        "median of ddfg_policy_lag over the window (bucket bound)",
+    )
     learner = json.loads((rec_dir / "learner.json").read_text())
     puts = {int(v): t for v, t in learner["puts"]}
     lat, arrive = [], []
@@ -303,9 +348,11 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
                 if t_in == t_in and t_in >= puts[int(v)]:  # (the pull at start has none)
                     arrive.append((t_in - puts[int(v)]) * 1e3)
     if lat:
-        note = (f"{len(lat)} (version, actor) pairs in the window: learner put -> actor "
-                "applied (between env steps); versions an actor skipped (a newer one arrived "
-                "first) are not counted")
+        note = (
+            f"{len(lat)} (version, actor) pairs in the window: learner put -> actor "
+            "applied (between env steps); versions an actor skipped (a newer one arrived "
+            "first) are not counted"
+        )
         report(f"{tag}/broadcast_p50_ms", percentile(lat, 50), "ms", note)
         report(f"{tag}/broadcast_p99_ms", percentile(lat, 99), "ms", note)
     if arrive:
@@ -315,16 +362,31 @@ def drive(k: int, report, *, warmup_s: float, window_s: float, soak_s: float = 0
     if soak_s:
         s = learner["samples"]
         inside = [x for x in s if x["t"] >= warmup_s] or s
-        report("soak/4a/learner_rss_start_mb", inside[0]["rss_mb"], "MB",
-               f"learner RSS {inside[0]['t']:.0f} s after start")
-        report("soak/4a/learner_rss_end_mb", inside[-1]["rss_mb"], "MB",
-               f"learner RSS {inside[-1]['t']:.0f} s after start ({len(s)} samples)")
-        report("soak/4a/ingest_queue_max", max(x["queue"] for x in s), "messages",
-               "learner ingest queue (bounded at its capacity), max over samples")
-        report("soak/4a/pending_max", max(x["pending"] for x in s), "episodes",
-               "episodes waiting for an update round, max over samples")
-        (Path(os.environ.get("DDFG_SOAK_OUT", tmp)) / "soak_samples.json").write_text(
-            json.dumps(s))
+        report(
+            "soak/4a/learner_rss_start_mb",
+            inside[0]["rss_mb"],
+            "MB",
+            f"learner RSS {inside[0]['t']:.0f} s after start",
+        )
+        report(
+            "soak/4a/learner_rss_end_mb",
+            inside[-1]["rss_mb"],
+            "MB",
+            f"learner RSS {inside[-1]['t']:.0f} s after start ({len(s)} samples)",
+        )
+        report(
+            "soak/4a/ingest_queue_max",
+            max(x["queue"] for x in s),
+            "messages",
+            "learner ingest queue (bounded at its capacity), max over samples",
+        )
+        report(
+            "soak/4a/pending_max",
+            max(x["pending"] for x in s),
+            "episodes",
+            "episodes waiting for an update round, max over samples",
+        )
+        (Path(os.environ.get("DDFG_SOAK_OUT", tmp)) / "soak_samples.json").write_text(json.dumps(s))
 
 
 def main() -> None:
@@ -343,12 +405,24 @@ def main() -> None:
 
     report = JsonReport(args.out) if args.out else printer
     if args.soak:
-        drive(4, report, warmup_s=args.warmup, window_s=args.soak, soak_s=args.soak,
-              run_dir=args.run_dir, overrides=tuple(args.overrides))
+        drive(
+            4,
+            report,
+            warmup_s=args.warmup,
+            window_s=args.soak,
+            soak_s=args.soak,
+            run_dir=args.run_dir,
+            overrides=tuple(args.overrides),
+        )
     else:
         for k in args.actors or ACTORS:
-            drive(k, report, warmup_s=args.warmup, window_s=args.window,
-                  overrides=tuple(args.overrides))
+            drive(
+                k,
+                report,
+                warmup_s=args.warmup,
+                window_s=args.window,
+                overrides=tuple(args.overrides),
+            )
     if args.out:
         report.close()
 

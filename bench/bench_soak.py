@@ -18,6 +18,11 @@ TIMEOUT_S = SOAK_S + 600
 
 
 def run(report) -> None:
-    relay(run_child("bench.bench_service", ["--soak", str(SOAK_S), "--warmup", "60",
-                                            "--run-dir", str(RUN_DIR)],
-                    timeout=TIMEOUT_S - 60), report)
+    relay(
+        run_child(
+            "bench.bench_service",
+            ["--soak", str(SOAK_S), "--warmup", "60", "--run-dir", str(RUN_DIR)],
+            timeout=TIMEOUT_S - 60,
+        ),
+        report,
+    )

@@ -38,8 +38,16 @@ from pathlib import Path
 from bench import side_by_side
 from bench.common import JsonReport, run_child
 
-MODULES = ["bench_env", "bench_maxplus", "bench_policy", "bench_update", "bench_memory",
-           "bench_baselines", "bench_envs", "bench_service"]
+MODULES = [
+    "bench_env",
+    "bench_maxplus",
+    "bench_policy",
+    "bench_update",
+    "bench_memory",
+    "bench_baselines",
+    "bench_envs",
+    "bench_service",
+]
 TITLES = {
     "bench_env": "Env stepping (numba batch HO-PP vs the PettingZoo env)",
     "bench_maxplus": "Max-plus kernels (learner batch and actor batch)",
@@ -110,8 +118,9 @@ def run_module(name: str) -> dict:
     t0 = time.perf_counter()
     error = None
     try:
-        records = run_child("bench.run_all", ["--child", name],
-                            timeout=TIMEOUTS.get(name, MODULE_TIMEOUT_S))
+        records = run_child(
+            "bench.run_all", ["--child", name], timeout=TIMEOUTS.get(name, MODULE_TIMEOUT_S)
+        )
     except RuntimeError as e:
         records, error = [], str(e)
     wall = time.perf_counter() - t0
@@ -267,8 +276,7 @@ def render(info: dict, results: dict[str, dict]) -> str:
     # the target is a plain `make bench`'s: optional modules (the soak) are timed apart
     plain = [m for m in order if m not in OPTIONAL]
     total = sum(results[m]["wall_s"] for m in plain)
-    extra = "".join(f"; {m} {results[m]['wall_s']:.0f} s besides" for m in order
-                    if m in OPTIONAL)
+    extra = "".join(f"; {m} {results[m]['wall_s']:.0f} s besides" for m in order if m in OPTIONAL)
     lines = [
         "# Benchmarks",
         "",
@@ -338,8 +346,7 @@ def load_previous(path: Path) -> dict[str, dict]:
 def _resolve(name: str) -> str:
     mod = name if name.startswith("bench_") else f"bench_{name}"
     if mod not in MODULES + OPTIONAL:
-        raise SystemExit(f"unknown bench module {name!r}; known: "
-                         f"{', '.join(MODULES + OPTIONAL)}")
+        raise SystemExit(f"unknown bench module {name!r}; known: {', '.join(MODULES + OPTIONAL)}")
     return mod
 
 
@@ -367,8 +374,13 @@ def main(argv: list[str] | None = None) -> int:
         help="run the modules side by side on a git worktree of REV and on the working "
         "tree, alternating, and write their ratios (bench/side_by_side.py)",
     )
-    ap.add_argument("--rounds", type=int, default=2, metavar="R",
-                    help="with --baseline: runs of each module per tree (default 2)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=2,
+        metavar="R",
+        help="with --baseline: runs of each module per tree (default 2)",
+    )
     ap.add_argument("--child", metavar="NAME", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -419,13 +431,22 @@ def _side_by_side(args, names: list[str]) -> int:
         raise SystemExit("--rounds: must be >= 1")
     if args.quiet_wait > 0:
         wait_for_quiet(args.quiet_wait)
-    res = side_by_side.run(names, args.baseline, args.rounds, TIMEOUTS, MODULE_TIMEOUT_S,
-                           log=lambda m: print(m, file=sys.stderr, flush=True))
+    res = side_by_side.run(
+        names,
+        args.baseline,
+        args.rounds,
+        TIMEOUTS,
+        MODULE_TIMEOUT_S,
+        log=lambda m: print(m, file=sys.stderr, flush=True),
+    )
     for name, m in res["modules"].items():
         for r in m["rows"]:
             ratio = "" if r["better"] is None else f"x{r['better']:.2f}"
-            print(f"  {r['name']:48s} {fmt(r['base']):>10s} -> {fmt(r['new']):>10s} "
-                  f"{r['unit']} {ratio}", flush=True)
+            print(
+                f"  {r['name']:48s} {fmt(r['base']):>10s} -> {fmt(r['new']):>10s} "
+                f"{r['unit']} {ratio}",
+                flush=True,
+            )
         for e in m["errors"]:
             print(f"  FAILED {name}: {e}", file=sys.stderr, flush=True)
     if not args.no_write:

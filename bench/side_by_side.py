@@ -28,8 +28,11 @@ START, END = "<!-- side-by-side:start -->", "<!-- side-by-side:end -->"
 
 def resolve(rev: str, root: Path = ROOT) -> str:
     """The full commit id of ``rev``; a clear error when git does not know it."""
-    out = subprocess.run(["git", "-C", str(root), "rev-parse", "--verify", "--quiet",
-                          f"{rev}^{{commit}}"], capture_output=True, text=True)
+    out = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+        capture_output=True,
+        text=True,
+    )
     if out.returncode != 0:
         raise SystemExit(f"--baseline {rev!r}: not a commit of {root}")
     return out.stdout.strip()
@@ -41,8 +44,11 @@ def worktree(sha: str, root: Path = ROOT) -> Path:
     if (path / "bench" / "run_all.py").is_file():
         return path
     subprocess.run(["git", "-C", str(root), "worktree", "prune"], check=False)
-    subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", "--force",
-                    str(path), sha], check=True, capture_output=True)
+    subprocess.run(
+        ["git", "-C", str(root), "worktree", "add", "--detach", "--force", str(path), sha],
+        check=True,
+        capture_output=True,
+    )
     return path
 
 
@@ -67,9 +73,14 @@ def run_child_in(tree: Path, name: str, timeout: float) -> list[dict]:
     os.close(fd)
     try:
         env = {**os.environ, "PYTHONPATH": str(tree)}
-        proc = subprocess.run([sys.executable, "-m", "bench.run_all", "--child", name,
-                               "--out", out], cwd=tree, env=env, capture_output=True,
-                              text=True, timeout=timeout)
+        proc = subprocess.run(
+            [sys.executable, "-m", "bench.run_all", "--child", name, "--out", out],
+            cwd=tree,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
         if proc.returncode != 0:
             tail = "\n".join((proc.stderr or "").strip().splitlines()[-10:])
             raise RuntimeError(f"{name} in {tree} exited {proc.returncode}:\n{tail}")
@@ -82,6 +93,7 @@ def run_child_in(tree: Path, name: str, timeout: float) -> list[dict]:
 def join(rounds: dict[str, list[list[dict]]]) -> list[dict]:
     """Per figure both trees report: medians over rounds and the ratio, in the new tree's
     order. ``rounds``: {"base": [records of round 1, ...], "new": [...]}."""
+
     def medians(runs):
         vals: dict[str, list[float]] = {}
         units: dict[str, str] = {}
@@ -99,24 +111,47 @@ def join(rounds: dict[str, list[list[dict]]]) -> list[dict]:
     rows = []
     for name in order:
         if name in base:
-            rows.append({"name": name, "unit": units[name], "base": base[name],
-                         "new": new[name], "better": better_ratio(base[name], new[name],
-                                                                  units[name])})
+            rows.append(
+                {
+                    "name": name,
+                    "unit": units[name],
+                    "base": base[name],
+                    "new": new[name],
+                    "better": better_ratio(base[name], new[name], units[name]),
+                }
+            )
     return rows
 
 
-def run(names: list[str], rev: str, rounds: int, timeouts: dict[str, float],
-        default_timeout: float, log=print, root: Path = ROOT) -> dict:
+def run(
+    names: list[str],
+    rev: str,
+    rounds: int,
+    timeouts: dict[str, float],
+    default_timeout: float,
+    log=print,
+    root: Path = ROOT,
+) -> dict:
     """Each module ``rounds`` times per tree, alternating; the joined figures per module."""
     sha = resolve(rev, root)
     tree = worktree(sha, root)
-    head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-                          capture_output=True, text=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "-C", str(root), "status", "--porcelain",
-                                 "--untracked-files=no"], capture_output=True,
-                                text=True).stdout.strip())
-    result = {"baseline": sha, "head": head + (" + uncommitted changes" if dirty else ""),
-              "rounds": rounds, "modules": {}, "date": time.strftime("%Y-%m-%d %H:%M %Z")}
+    head = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    dirty = bool(
+        subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    )
+    result = {
+        "baseline": sha,
+        "head": head + (" + uncommitted changes" if dirty else ""),
+        "rounds": rounds,
+        "modules": {},
+        "date": time.strftime("%Y-%m-%d %H:%M %Z"),
+    }
     for name in names:
         per = {"base": [], "new": []}
         walls = {"base": [], "new": []}
@@ -128,14 +163,15 @@ def run(names: list[str], rev: str, rounds: int, timeouts: dict[str, float],
                 log(f"  [{name}] round {r + 1}/{rounds}: {which}")
                 t = time.perf_counter()
                 try:
-                    per[which].append(run_child_in(path, name, timeouts.get(name,
-                                                                            default_timeout)))
+                    per[which].append(run_child_in(path, name, timeouts.get(name, default_timeout)))
                 except (RuntimeError, subprocess.TimeoutExpired) as e:
                     errors.append(f"{which}: {e}")
                 walls[which].append(time.perf_counter() - t)
-        result["modules"][name] = {"rows": join(per) if per["base"] and per["new"] else [],
-                                   "errors": errors,
-                                   "wall_s": {k: sum(v) for k, v in walls.items()}}
+        result["modules"][name] = {
+            "rows": join(per) if per["base"] and per["new"] else [],
+            "errors": errors,
+            "wall_s": {k: sum(v) for k, v in walls.items()},
+        }
     return result
 
 
@@ -150,25 +186,34 @@ def _fmt(v: float) -> str:
 
 def render(res: dict, machine: dict) -> str:
     base = res["baseline"][:7]
-    lines = [START, f"## Side by side with {base}", "",
-             f"`python -m bench.run_all --baseline {base} --rounds {res['rounds']}` "
-             f"(`make bench BASELINE={base}`), {res['date']}: each module ran "
-             f"{res['rounds']} times on `{base}` and on the working tree (`{res['head']}`), "
-             "alternating, in one run on one machine "
-             f"({machine.get('cpu', '?')}, {machine.get('cores', '?')}). Medians over the "
-             "rounds; \"x better\" is how many times better the working tree is (times: "
-             f"{base} / new; rates: new / {base}).", ""]
+    lines = [
+        START,
+        f"## Side by side with {base}",
+        "",
+        f"`python -m bench.run_all --baseline {base} --rounds {res['rounds']}` "
+        f"(`make bench BASELINE={base}`), {res['date']}: each module ran "
+        f"{res['rounds']} times on `{base}` and on the working tree (`{res['head']}`), "
+        "alternating, in one run on one machine "
+        f"({machine.get('cpu', '?')}, {machine.get('cores', '?')}). Medians over the "
+        'rounds; "x better" is how many times better the working tree is (times: '
+        f"{base} / new; rates: new / {base}).",
+        "",
+    ]
     for name, m in res["modules"].items():
         lines += [f"### {name}", ""]
         for e in m["errors"]:
             lines += [f"- failed: `{e.splitlines()[0]}`"]
         if m["rows"]:
-            lines += [f"| figure | {base} | working tree | unit | x better |",
-                      "|---|---:|---:|---|---:|"]
+            lines += [
+                f"| figure | {base} | working tree | unit | x better |",
+                "|---|---:|---:|---|---:|",
+            ]
             for r in m["rows"]:
                 ratio = "" if r["better"] is None else f"{r['better']:.2f}"
-                lines.append(f"| `{r['name']}` | {_fmt(r['base'])} | {_fmt(r['new'])} | "
-                             f"{r['unit']} | {ratio} |")
+                lines.append(
+                    f"| `{r['name']}` | {_fmt(r['base'])} | {_fmt(r['new'])} | "
+                    f"{r['unit']} | {ratio} |"
+                )
         lines.append("")
     lines.append(END)
     return "\n".join(lines)
@@ -190,5 +235,5 @@ def splice(doc: str, block: str) -> str:
 def existing(doc: str) -> str | None:
     """The side-by-side block of ``doc``, or None."""
     if START in doc and END in doc:
-        return doc[doc.index(START): doc.index(END) + len(END)]
+        return doc[doc.index(START) : doc.index(END) + len(END)]
     return None

@@ -165,11 +165,17 @@ def cmd_router(args) -> int:
     for item in args.tls or []:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            return _fail(ValueError(f"--tls {item!r}: expected KEY=VALUE, e.g. "
-                                    "listen_certificate=cert.pem"))
+            return _fail(
+                ValueError(f"--tls {item!r}: expected KEY=VALUE, e.g. listen_certificate=cert.pem")
+            )
         tls[key] = yaml.safe_load(value) if value in ("true", "false") else value
-    with ZenohTransport(mode="router", listen=args.listen, dictionary_file=args.dictionary_file,
-                        tls=tls or None, connect_deadline_s=2.0) as router:
+    with ZenohTransport(
+        mode="router",
+        listen=args.listen,
+        dictionary_file=args.dictionary_file,
+        tls=tls or None,
+        connect_deadline_s=2.0,
+    ) as router:
         try:
             router.open()
         except TransportError as e:
@@ -221,8 +227,16 @@ def cmd_compare(args) -> int:
         groups[label] = dirs.split(",")
     if not groups:
         raise ValueError("compare: give run directories or --group LABEL=DIR[,DIR...]")
-    print(compare(groups, args.paper, out=args.out, algo=args.algo, max_steps=args.max_steps,
-                  path=args.curves or PAPER_CURVES))
+    print(
+        compare(
+            groups,
+            args.paper,
+            out=args.out,
+            algo=args.algo,
+            max_steps=args.max_steps,
+            path=args.curves or PAPER_CURVES,
+        )
+    )
     return 0
 
 
@@ -237,18 +251,28 @@ def build_parser() -> argparse.ArgumentParser:
     ln = sub.add_parser("learner", help="one learner process")
     _config_args(ln)
     ln.add_argument("--resume", action="store_true", help="continue the run in run.dir")
-    ln.add_argument("--auto-resume", action="store_true",
-                    help="resume when run.dir holds a run, else start it (compose restarts)")
+    ln.add_argument(
+        "--auto-resume",
+        action="store_true",
+        help="resume when run.dir holds a run, else start it (compose restarts)",
+    )
     ln.set_defaults(func=cmd_learner)
     ac = sub.add_parser("actor", help="one actor process (actor.id=K)")
     _config_args(ac)
     ac.set_defaults(func=cmd_actor)
     ro = sub.add_parser("router", help="a Zenoh router")
-    ro.add_argument("--listen", default="tcp/0.0.0.0:7447",
-                    help="tcp/HOST:PORT, or tls/HOST:PORT with --tls certificates")
-    ro.add_argument("--tls", action="append", metavar="KEY=VALUE",
-                    help="Zenoh transport/link/tls setting, repeatable: listen_certificate=, "
-                         "listen_private_key=, root_ca_certificate=, enable_mtls=")
+    ro.add_argument(
+        "--listen",
+        default="tcp/0.0.0.0:7447",
+        help="tcp/HOST:PORT, or tls/HOST:PORT with --tls certificates",
+    )
+    ro.add_argument(
+        "--tls",
+        action="append",
+        metavar="KEY=VALUE",
+        help="Zenoh transport/link/tls setting, repeatable: listen_certificate=, "
+        "listen_private_key=, root_ca_certificate=, enable_mtls=",
+    )
     ro.add_argument("--dictionary-file", default=None, help="user:password lines (auth)")
     ro.set_defaults(func=cmd_router)
     e = sub.add_parser("eval", help="greedy evaluation of a checkpoint")
@@ -263,11 +287,19 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("compare", help="runs against the paper's curves: table and figure")
     cp.add_argument("run_dirs", nargs="*", help="one group of runs (seeds), labelled 'ours'")
     cp.add_argument("--paper", required=True, metavar="SETTING", help="e.g. p=-1_r=0")
-    cp.add_argument("--group", action="append", metavar="LABEL=DIR[,DIR...]",
-                    help="another labelled group of runs (repeatable)")
+    cp.add_argument(
+        "--group",
+        action="append",
+        metavar="LABEL=DIR[,DIR...]",
+        help="another labelled group of runs (repeatable)",
+    )
     cp.add_argument("--algo", default="ddfg", help="the paper's algorithm (default ddfg)")
-    cp.add_argument("--max-steps", type=int, default=None,
-                    help="clip every curve here: the statistic at the same budget")
+    cp.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="clip every curve here: the statistic at the same budget",
+    )
     cp.add_argument("--out", default=None, help="PNG of the curves")
     cp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")
     cp.set_defaults(func=cmd_compare)

@@ -21,16 +21,19 @@ THRESHOLDS = (10, 30, 40)
 Curve = list[tuple[int, float]]  # (env_steps, test return), ascending steps
 
 
-def load_paper(setting: str, algo: str = "ddfg", env: str = "Predator_prey",
-               path: str | Path = PAPER_CURVES) -> dict[str, Curve]:
+def load_paper(
+    setting: str, algo: str = "ddfg", env: str = "Predator_prey", path: str | Path = PAPER_CURVES
+) -> dict[str, Curve]:
     """The paper's runs of ``algo`` at ``setting`` (e.g. ``p=-1_r=0``), one curve per
     distinct seed: {seed: [(env_steps, value), ...]}. Raises ValueError naming the
     settings and algorithms there are when nothing matches."""
     runs: dict[str, Curve] = {}
     settings, algos = set(), set()
     if not Path(path).exists():
-        raise ValueError(f"the paper's curves are not at {path} (a checkout has them in "
-                         "data/; elsewhere pass --curves FILE)")
+        raise ValueError(
+            f"the paper's curves are not at {path} (a checkout has them in "
+            "data/; elsewhere pass --curves FILE)"
+        )
     with gzip.open(path, "rt") as f:
         for row in csv.DictReader(f):
             if row["env"] != env:
@@ -40,13 +43,16 @@ def load_paper(setting: str, algo: str = "ddfg", env: str = "Predator_prey",
                 algos.add(row["algo"])
                 if row["algo"] == algo:
                     runs.setdefault(row["seed"], []).append(
-                        (int(row["env_steps"]), float(row["value"])))
+                        (int(row["env_steps"]), float(row["value"]))
+                    )
     if not runs:
         if setting not in settings:
-            raise ValueError(f"no paper setting {setting!r} for {env} (there are: "
-                             f"{', '.join(sorted(settings))})")
-        raise ValueError(f"no paper runs of {algo!r} at {setting} (there are: "
-                         f"{', '.join(sorted(algos))})")
+            raise ValueError(
+                f"no paper setting {setting!r} for {env} (there are: {', '.join(sorted(settings))})"
+            )
+        raise ValueError(
+            f"no paper runs of {algo!r} at {setting} (there are: {', '.join(sorted(algos))})"
+        )
     distinct: dict[str, Curve] = {}
     for seed in sorted(runs, key=lambda s: (len(s), s)):
         curve = sorted(runs[seed])
@@ -89,12 +95,16 @@ def clip(curve: Curve, max_steps: int | None) -> Curve:
 def summary_row(name: str, curves: dict[str, Curve]) -> dict:
     stats = [last_share_mean(c) for c in curves.values()]
     mean = sum(stats) / len(stats) if stats else math.nan
-    std = (math.sqrt(sum((x - mean) ** 2 for x in stats) / len(stats)) if stats
-           else math.nan)
-    return {"name": name, "seeds": len(curves), "last5_mean": mean, "last5_std": std,
-            "last5": stats, "steps": max((c[-1][0] for c in curves.values() if c), default=0),
-            **{f"first>{t}": [first_above(c, t) for c in curves.values()]
-               for t in THRESHOLDS}}
+    std = math.sqrt(sum((x - mean) ** 2 for x in stats) / len(stats)) if stats else math.nan
+    return {
+        "name": name,
+        "seeds": len(curves),
+        "last5_mean": mean,
+        "last5_std": std,
+        "last5": stats,
+        "steps": max((c[-1][0] for c in curves.values() if c), default=0),
+        **{f"first>{t}": [first_above(c, t) for c in curves.values()] for t in THRESHOLDS},
+    }
 
 
 def _k(x: int | None) -> str:
@@ -102,15 +112,18 @@ def _k(x: int | None) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| runs | seeds | budget | last 5% (mean ± std over seeds) | per seed | "
-            "first > 10 | first > 30 | first > 40 |\n|---|---|---|---|---|---|---|---|")
+    head = (
+        "| runs | seeds | budget | last 5% (mean ± std over seeds) | per seed | "
+        "first > 10 | first > 30 | first > 40 |\n|---|---|---|---|---|---|---|---|"
+    )
     lines = [head]
     for r in rows:
         per = ", ".join(f"{x:.1f}" for x in r["last5"])
         firsts = [", ".join(_k(x) for x in r[f"first>{t}"]) for t in THRESHOLDS]
-        lines.append(f"| {r['name']} | {r['seeds']} | {r['steps'] / 1000:.0f}k | "
-                     f"{r['last5_mean']:.1f} ± {r['last5_std']:.1f} | {per} | "
-                     + " | ".join(firsts) + " |")
+        lines.append(
+            f"| {r['name']} | {r['seeds']} | {r['steps'] / 1000:.0f}k | "
+            f"{r['last5_mean']:.1f} ± {r['last5_std']:.1f} | {per} | " + " | ".join(firsts) + " |"
+        )
     return "\n".join(lines)
 
 
@@ -130,13 +143,17 @@ def _band(curves: list[Curve]):
             vals.append(c[j][1])
         cols.append(vals)
     rows = list(zip(*cols))
-    return (grid, [sum(r) / len(r) for r in rows], [min(r) for r in rows],
-            [max(r) for r in rows])
+    return (grid, [sum(r) / len(r) for r in rows], [min(r) for r in rows], [max(r) for r in rows])
 
 
-def compare(groups: dict[str, list[str | Path]], setting: str, out: str | Path | None = None,
-            algo: str = "ddfg", max_steps: int | None = None,
-            path: str | Path = PAPER_CURVES) -> str:
+def compare(
+    groups: dict[str, list[str | Path]],
+    setting: str,
+    out: str | Path | None = None,
+    algo: str = "ddfg",
+    max_steps: int | None = None,
+    path: str | Path = PAPER_CURVES,
+) -> str:
     """Markdown table (and, with ``out``, a PNG) of our run groups {label: run dirs} beside
     the paper's ``algo`` at ``setting``, each clipped to ``max_steps`` when given (the
     statistic is then over the clipped curves: the same budget for both)."""

@@ -184,12 +184,33 @@ _DDFG = {"ddfg"}
 _CG = {"ddfg", "dcg", "sopcg", "casec"}
 _MIXERS = {"qmix", "cw_qmix", "ow_qmix", "qplex", "qtran"}
 ALGO_KEYS: dict[str, set[str]] = {
-    **{k: _DDFG for k in (
-        "graph_policy", "max_order", "n_factors", "factor_fraction", "qtot_scaling",
-        "hyper_condition", "hyper_hidden", "graph_embed", "lr_v", "lr_graph",
-        "grad_clip_graph", "gae_lambda", "ppo_clip", "ppo_epochs", "entropy_coef",
-        "overlap_graph_update", "cp_root", "v_shared_rnn", "graph_init_gain",
-        "graph_train_start", "maxplus_variant", "td_over_weight")},
+    **{
+        k: _DDFG
+        for k in (
+            "graph_policy",
+            "max_order",
+            "n_factors",
+            "factor_fraction",
+            "qtot_scaling",
+            "hyper_condition",
+            "hyper_hidden",
+            "graph_embed",
+            "lr_v",
+            "lr_graph",
+            "grad_clip_graph",
+            "gae_lambda",
+            "ppo_clip",
+            "ppo_epochs",
+            "entropy_coef",
+            "overlap_graph_update",
+            "cp_root",
+            "v_shared_rnn",
+            "graph_init_gain",
+            "graph_train_start",
+            "maxplus_variant",
+            "td_over_weight",
+        )
+    },
     "cp_rank": _CG,
     "maxplus_iterations": {"ddfg", "dcg", "casec"},
     "maxplus_damping": {"ddfg", "dcg", "casec"},
@@ -203,8 +224,9 @@ ALGO_KEYS: dict[str, set[str]] = {
     "sopcg_graph": {"sopcg"},
     "casec_edge_fraction": {"casec"},
     "casec_sparsity_coef": {"casec"},
-    **{k: {"maddpg"} for k in ("lr_actor", "maddpg_tau", "gumbel_temperature",
-                               "maddpg_action_reg")},
+    **{
+        k: {"maddpg"} for k in ("lr_actor", "maddpg_tau", "gumbel_temperature", "maddpg_action_reg")
+    },
 }
 
 
@@ -376,7 +398,8 @@ def load_config(
             if owners and cfg.algo.name not in owners and v != base_algo.get(k):
                 raise ConfigError(
                     f"config key algo.{k} belongs to {', '.join(sorted(owners))}; "
-                    f"algo.name={cfg.algo.name} does not use it")
+                    f"algo.name={cfg.algo.name} does not use it"
+                )
     return cfg
 
 
@@ -458,8 +481,10 @@ def validate(cfg: Config) -> None:
     from ddfg.algos import known  # lazy: the registry imports torch
 
     if cfg.algo.name not in known():
-        raise ConfigError(f"config key algo.name={cfg.algo.name!r} is not a known algorithm "
-                          f"(known: {', '.join(known())})")
+        raise ConfigError(
+            f"config key algo.name={cfg.algo.name!r} is not a known algorithm "
+            f"(known: {', '.join(known())})"
+        )
     for key, choices in _CHOICES.items():
         sec, name = key.split(".")
         v = getattr(getattr(cfg, sec), name)
@@ -503,8 +528,11 @@ def validate(cfg: Config) -> None:
     check(0 <= a.gae_lambda <= 1, "algo.gae_lambda", "must be in [0, 1]")
     for k in ("lr_q", "lr_v", "lr_graph"):
         check(getattr(a, k) > 0, f"algo.{k}", "learning rates must be > 0")
-    check(0 <= a.epsilon_finish <= a.epsilon_start <= 1, "algo.epsilon_start",
-          "need 0 <= epsilon_finish <= epsilon_start <= 1")
+    check(
+        0 <= a.epsilon_finish <= a.epsilon_start <= 1,
+        "algo.epsilon_start",
+        "need 0 <= epsilon_finish <= epsilon_start <= 1",
+    )
     check(0 < a.casec_edge_fraction <= 1, "algo.casec_edge_fraction", "must be in (0, 1]")
     check(a.wqmix_alpha >= 0, "algo.wqmix_alpha", "must be >= 0")
     check(a.qplex_heads >= 1, "algo.qplex_heads", "must be >= 1")
@@ -547,13 +575,28 @@ def dump(cfg: Config) -> str:
 
 # Keys a resumed run may change without being "another config".
 RESUMABLE_KEYS = {
-    "run.total_env_steps", "run.progress", "run.mode", "run.num_actors", "run.envs_per_actor",
-    "run.torch_threads", "run.stagger_episodes", "run.learner_restarts", "checkpoint.every_s",
+    "run.total_env_steps",
+    "run.progress",
+    "run.mode",
+    "run.num_actors",
+    "run.envs_per_actor",
+    "run.torch_threads",
+    "run.stagger_episodes",
+    "run.learner_restarts",
+    "checkpoint.every_s",
     "eval.every_env_steps",
-    "eval.episodes", "eval.graph", "eval.background",
-    "metrics.port", "transport.listen", "transport.connect", "transport.user",
-    "transport.password", "transport.dictionary_file", "transport.tls",
-    "transport.connect_deadline_s", "checkpoint.keep_q_buffer",
+    "eval.episodes",
+    "eval.graph",
+    "eval.background",
+    "metrics.port",
+    "transport.listen",
+    "transport.connect",
+    "transport.user",
+    "transport.password",
+    "transport.dictionary_file",
+    "transport.tls",
+    "transport.connect_deadline_s",
+    "checkpoint.keep_q_buffer",
 }
 
 

@@ -137,8 +137,9 @@ def payoff_variance(tables: Tensor, avail_a: Tensor, avail_b: Tensor) -> tuple[T
     Population variances; 0 for unavailable conditioning actions. Differentiable.
     """
     pair = avail_a.unsqueeze(-1) & avail_b.unsqueeze(-2)  # [B, P, A, A]
-    return _masked_var(tables, pair, -1), _masked_var(tables.transpose(-1, -2),
-                                                      pair.transpose(-1, -2), -1)
+    return _masked_var(tables, pair, -1), _masked_var(
+        tables.transpose(-1, -2), pair.transpose(-1, -2), -1
+    )
 
 
 def _masked_var(x: Tensor, mask: Tensor, dim: int) -> Tensor:
@@ -164,8 +165,13 @@ def top_edges(scores: Tensor, n_agents: int, k: int) -> Tensor:
     return edges_to_adjacency(pair_index(n_agents)[idx], n_agents)
 
 
-def forest_dp(unary: Tensor, edges: Tensor, tables: Tensor, valid: Tensor | None = None,
-              avail: Tensor | None = None) -> tuple[Tensor, Tensor]:
+def forest_dp(
+    unary: Tensor,
+    edges: Tensor,
+    tables: Tensor,
+    valid: Tensor | None = None,
+    avail: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
     """Exact maximisation of a pairwise graph without cycles by dynamic programming.
 
     unary ``[B, N, A]``; edges ``Long[B, E, 2]`` (distinct agents); tables ``[B, E, A, A]``
@@ -203,12 +209,14 @@ def forest_dp(unary: Tensor, edges: Tensor, tables: Tensor, valid: Tensor | None
     agent = torch.arange(N)
     label = agent.expand(B, N).clone()
     for _ in range(N - 1):
-        label = torch.minimum(label, label.unsqueeze(1).expand(B, N, N)
-                              .masked_fill(~adj, N).amin(-1))
+        label = torch.minimum(
+            label, label.unsqueeze(1).expand(B, N, N).masked_fill(~adj, N).amin(-1)
+        )
     roots = label == agent
     if (valid.sum(-1) != N - roots.sum(-1)).any():
-        raise ValueError("forest_dp: the valid edges of a graph contain a cycle "
-                         "(or a repeated edge)")
+        raise ValueError(
+            "forest_dp: the valid edges of a graph contain a cycle (or a repeated edge)"
+        )
     depth = torch.where(roots, 0, -1)
     parent = torch.zeros(B, N, dtype=torch.long)
     for d in range(N - 1):

@@ -68,7 +68,7 @@ class Factors:
         for d, g in self.groups.items():
             # weights (validity x order scale) go on the first CP slot: the table is linear
             # in it, and that is d-1 axes cheaper than scaling the dense table
-            w = (g.valid.to(self.unary_cp.dtype) * self.scale[d].unsqueeze(-1))
+            w = g.valid.to(self.unary_cp.dtype) * self.scale[d].unsqueeze(-1)
             cp = self.cps[d].detach().clone()
             cp[:, :, 0] *= w.view(*w.shape, 1, 1)
             if d in (2, 3) and cp.dtype in (torch.float32, torch.float64):
@@ -77,22 +77,29 @@ class Factors:
 
                 A = cp.shape[-1]
                 out = torch.empty(*g.valid.shape, *([A] * d), dtype=cp.dtype)
-                dense_merged(cp.numpy(), first_of_set(g.agents, g.valid).numpy(),
-                             out.view(*g.valid.shape, -1).numpy())
+                dense_merged(
+                    cp.numpy(),
+                    first_of_set(g.agents, g.valid).numpy(),
+                    out.view(*g.valid.shape, -1).numpy(),
+                )
                 agents[d], tables[d] = g.agents, out
                 continue
             dense = FactorHeads.dense(cp)
             if d == 1:
                 unary = unary.scatter_add(
-                    1, g.agents[..., 0:1].expand(-1, -1, unary.shape[-1]), dense)
+                    1, g.agents[..., 0:1].expand(-1, -1, unary.shape[-1]), dense
+                )
             else:
-                agents[d], tables[d] = g.agents, merge_duplicates(g.agents, g.valid, dense,
-                                                                   inplace=True)
+                agents[d], tables[d] = (
+                    g.agents,
+                    merge_duplicates(g.agents, g.valid, dense, inplace=True),
+                )
         return FactorGraph(unary=unary, agents=agents, tables=tables, avail=avail)
 
 
-def merge_duplicates(agents: Tensor, valid: Tensor, tables: Tensor, *,
-                     inplace: bool = False) -> Tensor:
+def merge_duplicates(
+    agents: Tensor, valid: Tensor, tables: Tensor, *, inplace: bool = False
+) -> Tensor:
     """Sum the tables of factors over the same agent set into the first of them.
 
     The joint value is unchanged, but max-plus improves: two factors over one set form a
@@ -146,8 +153,9 @@ def group(adjacency: Tensor, max_order: int) -> dict[int, FactorGroup]:
     return out
 
 
-def _scales(groups: dict[int, FactorGroup], G: int, N: int, mode: str,
-            dtype: torch.dtype) -> dict[int, Tensor]:
+def _scales(
+    groups: dict[int, FactorGroup], G: int, N: int, mode: str, dtype: torch.dtype
+) -> dict[int, Tensor]:
     counts = {d: g.valid.sum(-1).to(dtype) for d, g in groups.items()}
     counts[1] = counts.get(1, torch.zeros(G, dtype=dtype)) + N
     if mode == "sum":
@@ -162,20 +170,36 @@ def gather_hidden(h: Tensor, agents: Tensor) -> Tensor:
     return h.gather(1, idx).reshape(G, F, d * h.shape[-1])
 
 
-def build_factors(heads: FactorHeads, h: Tensor, adjacency: Tensor, *, max_order: int,
-                  scaling: str = "mean", groups: dict[int, FactorGroup] | None = None) -> Factors:
+def build_factors(
+    heads: FactorHeads,
+    h: Tensor,
+    adjacency: Tensor,
+    *,
+    max_order: int,
+    scaling: str = "mean",
+    groups: dict[int, FactorGroup] | None = None,
+) -> Factors:
     """Factor values of G graphs from hidden states ``h [G, N, H]`` and ``Bool[G, N, M]``."""
     G, N, _ = h.shape
     groups = group(adjacency, max_order) if groups is None else groups
     cps = {d: heads.cp_of(h, g.agents) for d, g in groups.items()}
     return Factors(
-        n_agents=N, n_factors=adjacency.shape[-1], unary_cp=heads.cp(h, 1),
-        groups=groups, cps=cps, scale=_scales(groups, G, N, scaling, h.dtype),
+        n_agents=N,
+        n_factors=adjacency.shape[-1],
+        unary_cp=heads.cp(h, 1),
+        groups=groups,
+        cps=cps,
+        scale=_scales(groups, G, N, scaling, h.dtype),
     )
 
 
-def factor_v(vheads: ValueHeads, h: Tensor, groups: dict[int, FactorGroup], n_factors: int,
-             scale: dict[int, Tensor]) -> tuple[Tensor, Tensor]:
+def factor_v(
+    vheads: ValueHeads,
+    h: Tensor,
+    groups: dict[int, FactorGroup],
+    n_factors: int,
+    scale: dict[int, Tensor],
+) -> tuple[Tensor, Tensor]:
     """V_tot ``[G]`` and scaled per-factor V_j ``[G, M]`` on the same graphs as Q."""
     G = h.shape[0]
     v_tot = vheads(h, 1).sum(-1) * scale[1]

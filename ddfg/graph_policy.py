@@ -333,9 +333,7 @@ def mode_sets(probs: Tensor, max_order: int) -> Tensor:
 # ----------------------------------------------------------------------------- grouping
 
 
-def group_factors(
-    adjacency: Tensor, max_order: int
-) -> dict[int, tuple[Tensor, Tensor, Tensor]]:
+def group_factors(adjacency: Tensor, max_order: int) -> dict[int, tuple[Tensor, Tensor, Tensor]]:
     """Group factors by order for batched per-order heads and max-plus.
 
     adjacency: BoolTensor[B, N, M]. Returns ``{d: (agents, valid, factor_index)}`` for

@@ -34,8 +34,9 @@ from ddfg import lifecycle
 log = logging.getLogger("ddfg.launch")
 
 
-def _learner_main(cfg_dict: dict, resume: bool,
-                  progress: Callable[[dict], None] | None = None) -> None:
+def _learner_main(
+    cfg_dict: dict, resume: bool, progress: Callable[[dict], None] | None = None
+) -> None:
     from learner.service import run_learner
 
     _quiet_logging()
@@ -55,8 +56,9 @@ def _actor_main(cfg_dict: dict, actor_id: int, incarnation: int) -> None:
     run_actor(cfg, actor_id, incarnation)
 
 
-def _child_main(title: tuple, parent_pid: int, pdeathsig: bool, target, args: tuple,
-                progress_q=None) -> None:
+def _child_main(
+    title: tuple, parent_pid: int, pdeathsig: bool, target, args: tuple, progress_q=None
+) -> None:
     """Every child's entry: its title, its tie to the launcher, then ``target(*args)``
     (a learner target also gets ``progress=``, feeding ``progress_q``)."""
     what = lifecycle.set_title(*title)
@@ -116,8 +118,10 @@ def check_port_free(endpoint: str | None) -> None:
     host, _, port = endpoint[4:].rpartition(":")
     e = _bindable(host or "127.0.0.1", int(port))
     if e is not None:
-        raise C.ConfigError(f"transport.listen {endpoint}: port {port} is in use or not "
-                            f"bindable ({e.strerror}); choose another port") from None
+        raise C.ConfigError(
+            f"transport.listen {endpoint}: port {port} is in use or not "
+            f"bindable ({e.strerror}); choose another port"
+        ) from None
 
 
 def metrics_addr(cfg: C.Config) -> str:
@@ -134,8 +138,10 @@ def check_ports(cfg: C.Config) -> None:
     if port:
         e = _bindable(metrics_addr(cfg), port)
         if e is not None:
-            raise C.ConfigError(f"metrics.port {port} on {metrics_addr(cfg)} is in use or not "
-                                f"bindable ({e.strerror}); choose another port (0: none)")
+            raise C.ConfigError(
+                f"metrics.port {port} on {metrics_addr(cfg)} is in use or not "
+                f"bindable ({e.strerror}); choose another port (0: none)"
+            )
 
 
 def _start(p: mp.Process) -> None:
@@ -152,8 +158,7 @@ def _start(p: mp.Process) -> None:
     pending: list[int] = []
     handlers = {}
     if threading.current_thread() is threading.main_thread():
-        handlers = {s: signal.signal(s, lambda signum, frame: pending.append(signum))
-                    for s in sigs}
+        handlers = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in sigs}
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
     try:
         p.start()
@@ -180,9 +185,17 @@ class ProcessLauncher:
     Not thread-safe: call ``wait``/``supervise_once`` and ``stop`` from one thread (two
     threads reaping the same child race, and ``stop`` would then kill a reaped pid)."""
 
-    def __init__(self, cfg: C.Config, *, resume: bool, backoff_s: float = 1.0,
-                 max_backoff_s: float = 30.0, learner_target=_learner_main,
-                 actor_target=_actor_main, progress: Callable[[dict], None] | None = None):
+    def __init__(
+        self,
+        cfg: C.Config,
+        *,
+        resume: bool,
+        backoff_s: float = 1.0,
+        max_backoff_s: float = 30.0,
+        learner_target=_learner_main,
+        actor_target=_actor_main,
+        progress: Callable[[dict], None] | None = None,
+    ):
         """``learner_target(cfg_dict, resume, progress=None)`` and ``actor_target(cfg_dict,
         actor_id, incarnation)``: the children's entry points (module-level, for spawn);
         the benchmarks pass instrumented ones. ``progress``: called in ``wait`` with each
@@ -213,20 +226,31 @@ class ProcessLauncher:
     def _child(self, name: str, title: tuple, target, args: tuple, progress_q=None):
         # the parent-death signal fires when the forking *thread* ends: main thread only
         pdeathsig = threading.current_thread() is threading.main_thread()
-        return self.ctx.Process(target=_child_main, name=name, args=(
-            title, os.getpid(), pdeathsig, target, args, progress_q))
+        return self.ctx.Process(
+            target=_child_main,
+            name=name,
+            args=(title, os.getpid(), pdeathsig, target, args, progress_q),
+        )
 
     def _start_learner(self, resume: bool) -> None:
-        self.learner = self._child("ddfg-learner", ("learner", self.cfg.run.id),
-                                   self.learner_target, (learner_config(self.cfg), resume),
-                                   self.progress_q)
+        self.learner = self._child(
+            "ddfg-learner",
+            ("learner", self.cfg.run.id),
+            self.learner_target,
+            (learner_config(self.cfg), resume),
+            self.progress_q,
+        )
         self.learner_started = time.monotonic()
         _start(self.learner)
 
     def _start_actor(self, i: int) -> None:
         self.incarnations[i] += 1
-        p = self._child(f"ddfg-actor-{i}", ("actor", self.cfg.run.id, i), self.actor_target,
-                        (actor_config(self.cfg), i, self.incarnations[i]))
+        p = self._child(
+            f"ddfg-actor-{i}",
+            ("actor", self.cfg.run.id, i),
+            self.actor_target,
+            (actor_config(self.cfg), i, self.incarnations[i]),
+        )
         self.actors[i] = p
         self.started[i] = time.monotonic()
         _start(p)
@@ -245,8 +269,7 @@ class ProcessLauncher:
                 delay = min(self.backoff_s * 2**n, self.max_backoff_s)
                 self.restarts[i] = n + 1
                 self.next_start[i] = now + delay
-                log.warning("actor %d exited (code %s); restarting in %.1fs", i, p.exitcode,
-                            delay)
+                log.warning("actor %d exited (code %s); restarting in %.1fs", i, p.exitcode, delay)
             elif now >= self.next_start[i]:  # (not pop: that re-arms a longer backoff)
                 del self.next_start[i]
                 p.join()
@@ -267,19 +290,31 @@ class ProcessLauncher:
             limit = self.cfg.run.learner_restarts
             if code is None or code >= 0 or self.learner_restarts >= limit:
                 if code is not None and code < 0:
-                    log.error("learner killed by signal %d; not restarting (%d of "
-                              "run.learner_restarts=%d used)", -code, self.learner_restarts,
-                              limit)
+                    log.error(
+                        "learner killed by signal %d; not restarting (%d of "
+                        "run.learner_restarts=%d used)",
+                        -code,
+                        self.learner_restarts,
+                        limit,
+                    )
                 return False
             delay = min(self.backoff_s * 2**self.learner_restarts, self.max_backoff_s)
             self.learner_restarts += 1
             self.learner_next_start = now + delay
-            log.warning("learner killed by signal %d; restarting from its checkpoint in "
-                        "%.1fs (restart %d of %d); actors pause meanwhile", -code, delay,
-                        self.learner_restarts, limit)
-            print(f"ddfg: the learner was killed by signal {-code}; restarting it from its "
-                  f"checkpoint in {delay:.1f}s ({self.learner_restarts}/{limit})",
-                  file=sys.stderr, flush=True)
+            log.warning(
+                "learner killed by signal %d; restarting from its checkpoint in "
+                "%.1fs (restart %d of %d); actors pause meanwhile",
+                -code,
+                delay,
+                self.learner_restarts,
+                limit,
+            )
+            print(
+                f"ddfg: the learner was killed by signal {-code}; restarting it from its "
+                f"checkpoint in {delay:.1f}s ({self.learner_restarts}/{limit})",
+                file=sys.stderr,
+                flush=True,
+            )
         elif now >= self.learner_next_start:
             self.learner_next_start = None
             self.learner.join()
@@ -314,8 +349,9 @@ class ProcessLauncher:
         less time: they keep no state, and one still retrying its connection to a learner
         that is gone would only hold the shutdown up."""
         # (a process whose start was interrupted has no pid: nothing to stop)
-        procs = [p for p in [self.learner, *self.actors.values()]
-                 if p is not None and p.pid is not None]
+        procs = [
+            p for p in [self.learner, *self.actors.values()] if p is not None and p.pid is not None
+        ]
         for p in procs:
             if p.is_alive():
                 p.terminate()
@@ -338,8 +374,12 @@ def progress_line(cfg: C.Config, initial: int = 0, actors: int | None = None):
     from ddfg.progress import ProgressLine
 
     actors = cfg.run.num_actors if actors is None else actors
-    return ProgressLine(cfg.run.total_env_steps, initial=initial, actors=actors,
-                        desc=f"{cfg.algo.name}/{cfg.env.name} {cfg.run.id}")
+    return ProgressLine(
+        cfg.run.total_env_steps,
+        initial=initial,
+        actors=actors,
+        desc=f"{cfg.algo.name}/{cfg.env.name} {cfg.run.id}",
+    )
 
 
 def initial_env_steps(cfg: C.Config, resume: bool = True) -> int:
@@ -364,8 +404,7 @@ def close_line(bar, cfg: C.Config) -> None:
 def train_processes(cfg: C.Config, *, resume: bool) -> int:
     lifecycle.set_title("train", cfg.run.id)
     bar = progress_line(cfg, initial_env_steps(cfg, resume))
-    launcher = ProcessLauncher(cfg, resume=resume,
-                               progress=bar.update if bar is not None else None)
+    launcher = ProcessLauncher(cfg, resume=resume, progress=bar.update if bar is not None else None)
     # Ctrl-C reaches the whole process group; the children stop themselves on SIGINT.
     # SIGTERM to the launcher alone must also stop the children: make it an exception.
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -88,8 +88,9 @@ def _import_ray():
     try:
         import ray
     except ImportError:
-        raise C.ConfigError("run.mode=ray needs Ray: pip install 'ddfg[ray]' "
-                            "(or pip install ray)") from None
+        raise C.ConfigError(
+            "run.mode=ray needs Ray: pip install 'ddfg[ray]' (or pip install ray)"
+        ) from None
     return ray
 
 
@@ -101,8 +102,9 @@ def _split_endpoint(endpoint: str) -> tuple[str, str, str]:
     proto, sep, rest = endpoint.partition("/")
     host, colon, port = rest.rpartition(":")
     if not sep or not colon or not port.isdigit():
-        raise C.ConfigError(f"transport endpoint {endpoint!r} is not PROTO/HOST:PORT "
-                            f"(e.g. tcp/0.0.0.0:7447)")
+        raise C.ConfigError(
+            f"transport endpoint {endpoint!r} is not PROTO/HOST:PORT (e.g. tcp/0.0.0.0:7447)"
+        )
     return proto, host, port
 
 
@@ -113,8 +115,10 @@ def actor_endpoint(cfg: C.Config, node_ip: str) -> str:
     if t.connect:
         return t.connect
     if not t.listen:
-        raise C.ConfigError("run.mode=ray: the learner listens on transport.listen "
-                            "(e.g. tcp/0.0.0.0:7447); it is empty")
+        raise C.ConfigError(
+            "run.mode=ray: the learner listens on transport.listen "
+            "(e.g. tcp/0.0.0.0:7447); it is empty"
+        )
     host_ip = f"[{node_ip}]" if ":" in node_ip else node_ip
     out = []
     for ep in (e.strip() for e in t.listen.split(",") if e.strip()):
@@ -164,9 +168,11 @@ def init_ray(cfg: C.Config, address: str | None) -> None:
     ray = _import_ray()
     addr = address if address else _recorded_cluster()
     if addr and addr.startswith("ray://"):
-        raise C.ConfigError(f"--ray-address {addr}: Ray Client is not supported (the learner "
-                            f"runs in the driver and actors must reach it): run ddfg train "
-                            f"on a cluster node, e.g. with `ray job submit -- ddfg train ...`")
+        raise C.ConfigError(
+            f"--ray-address {addr}: Ray Client is not supported (the learner "
+            f"runs in the driver and actors must reach it): run ddfg train "
+            f"on a cluster node, e.g. with `ray job submit -- ddfg train ...`"
+        )
     if addr:
         try:
             ray.init(address=addr, log_to_driver=True)
@@ -175,9 +181,13 @@ def init_ray(cfg: C.Config, address: str | None) -> None:
     else:
         # worker_niceness 0: actors run at the learner's priority, as in run.mode=processes
         # (Ray's default renices workers to 15, below everything else on the machine)
-        ray.init(num_cpus=max(1, cfg.run.num_actors * ACTOR_NUM_CPUS), include_dashboard=False,
-                 object_store_memory=LOCAL_OBJECT_STORE_BYTES, log_to_driver=True,
-                 _system_config={"worker_niceness": 0})
+        ray.init(
+            num_cpus=max(1, cfg.run.num_actors * ACTOR_NUM_CPUS),
+            include_dashboard=False,
+            object_store_memory=LOCAL_OBJECT_STORE_BYTES,
+            log_to_driver=True,
+            _system_config={"worker_niceness": 0},
+        )
 
 
 def _actor_entry(cfg_dict: dict, actor_id: int) -> None:
@@ -211,8 +221,9 @@ def _ray_actor_class():
     global _ACTOR_CLASS
     if _ACTOR_CLASS is None:
         ray = _import_ray()
-        _ACTOR_CLASS = ray.remote(num_cpus=ACTOR_NUM_CPUS, max_restarts=-1,
-                                  max_task_retries=-1)(DDFGActor)
+        _ACTOR_CLASS = ray.remote(num_cpus=ACTOR_NUM_CPUS, max_restarts=-1, max_task_retries=-1)(
+            DDFGActor
+        )
     return _ACTOR_CLASS
 
 
@@ -221,8 +232,15 @@ class RayActors:
     a ``run`` that raised is called again after a backoff (doubling to ``max_backoff_s``);
     an actor that Ray gave up on is made anew; one whose ``run`` returned stays stopped."""
 
-    def __init__(self, cfg: C.Config, endpoint: str, *, pin_node: str | None = None,
-                 backoff_s: float = 1.0, max_backoff_s: float = 30.0):
+    def __init__(
+        self,
+        cfg: C.Config,
+        endpoint: str,
+        *,
+        pin_node: str | None = None,
+        backoff_s: float = 1.0,
+        max_backoff_s: float = 30.0,
+    ):
         self.ray = _import_ray()
         self.cfg, self.endpoint, self.pin_node = cfg, endpoint, pin_node
         self.backoff_s, self.max_backoff_s = backoff_s, max_backoff_s
@@ -246,8 +264,7 @@ class RayActors:
         if self.pin_node is not None:
             from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-            opts["scheduling_strategy"] = NodeAffinitySchedulingStrategy(self.pin_node,
-                                                                         soft=False)
+            opts["scheduling_strategy"] = NodeAffinitySchedulingStrategy(self.pin_node, soft=False)
         else:
             opts["scheduling_strategy"] = "SPREAD"
         return opts
@@ -267,17 +284,22 @@ class RayActors:
         need = self.cfg.run.num_actors * ACTOR_NUM_CPUS
         have = self.ray.cluster_resources().get("CPU", 0)
         if have < need:
-            log.warning("the Ray cluster has %g CPUs and %d actors need %d: some will wait "
-                        "for a CPU", have, self.cfg.run.num_actors, need)
+            log.warning(
+                "the Ray cluster has %g CPUs and %d actors need %d: some will wait for a CPU",
+                have,
+                self.cfg.run.num_actors,
+                need,
+            )
         for i in range(self.cfg.run.num_actors):
             try:
                 self._new_actor(i)
             except ValueError as e:  # the name is taken
-                raise C.ConfigError(f"run.id {self.cfg.run.id}: another driver runs this run "
-                                    f"on the Ray cluster ({e})") from None
+                raise C.ConfigError(
+                    f"run.id {self.cfg.run.id}: another driver runs this run "
+                    f"on the Ray cluster ({e})"
+                ) from None
             self.refs[i] = self.handles[i].run.remote()
-        self._thread = threading.Thread(target=self._watch, name="ddfg-ray-actors",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._watch, name="ddfg-ray-actors", daemon=True)
         self._thread.start()
 
     def _watch(self) -> None:
@@ -363,8 +385,10 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
 
     ray = _import_ray()
     if not cfg.transport.listen:
-        raise C.ConfigError("run.mode=ray: the learner listens on transport.listen "
-                            "(e.g. tcp/0.0.0.0:7447); it is empty")
+        raise C.ConfigError(
+            "run.mode=ray: the learner listens on transport.listen "
+            "(e.g. tcp/0.0.0.0:7447); it is empty"
+        )
     for ep in cfg.transport.listen.split(","):
         check_port_free(ep.strip())
     stop = threading.Event()
@@ -398,19 +422,28 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
         pin = ray.get_runtime_context().get_node_id() if _is_loopback(endpoint) else None
         n_nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
         if pin is not None and n_nodes > 1:
-            log.warning("the learner listens on %s (loopback): all %d actors run on this "
-                        "node; use transport.listen=tcp/0.0.0.0:PORT to use the cluster",
-                        cfg.transport.listen, cfg.run.num_actors)
+            log.warning(
+                "the learner listens on %s (loopback): all %d actors run on this "
+                "node; use transport.listen=tcp/0.0.0.0:PORT to use the cluster",
+                cfg.transport.listen,
+                cfg.run.num_actors,
+            )
         torch.set_num_threads(cfg.run.torch_threads)
         with learner_transport(cfg) as transport:
             transport.open()  # listen before the actors try to connect
             bar = progress_line(cfg, initial_env_steps(cfg, resume))
-            svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop,
-                                 progress=bar.update if bar is not None else None)
+            svc = LearnerService(
+                cfg,
+                resume=resume,
+                transport=transport,
+                stop=stop,
+                progress=bar.update if bar is not None else None,
+            )
             actors = RayActors(cfg, endpoint, pin_node=pin)
             actors.start()
-            log.info("ray: %d actors connect to %s (node %s)", cfg.run.num_actors, endpoint,
-                     node_ip)
+            log.info(
+                "ray: %d actors connect to %s (node %s)", cfg.run.num_actors, endpoint, node_ip
+            )
             state["phase"] = "serving"
             try:
                 if not stop.is_set():

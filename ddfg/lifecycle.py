@@ -56,15 +56,21 @@ def _pdeathsig(sig: int) -> bool:
         return False
 
 
-def die_with_parent(parent_pid: int, *, pdeathsig: bool = True, what: str = "process",
-                    grace_s: float = ORPHAN_GRACE_S) -> threading.Thread:
+def die_with_parent(
+    parent_pid: int,
+    *,
+    pdeathsig: bool = True,
+    what: str = "process",
+    grace_s: float = ORPHAN_GRACE_S,
+) -> threading.Thread:
     """End this process soon after ``parent_pid`` (its launcher) dies: SIGTERM to itself,
     then a hard exit after ``grace_s``. Call it first thing in the child; returns the watch
     thread. ``pdeathsig``: also ask the kernel (Linux) for SIGTERM on the parent's death."""
     if pdeathsig:
         _pdeathsig(signal.SIGTERM)
-    th = threading.Thread(target=_watch, args=(parent_pid, what, grace_s), daemon=True,
-                          name="parent-watch")
+    th = threading.Thread(
+        target=_watch, args=(parent_pid, what, grace_s), daemon=True, name="parent-watch"
+    )
     th.start()
     return th
 
@@ -72,14 +78,16 @@ def die_with_parent(parent_pid: int, *, pdeathsig: bool = True, what: str = "pro
 def _watch(parent_pid: int, what: str, grace_s: float) -> None:
     while os.getppid() == parent_pid:  # (checked after prctl: a parent gone before is seen)
         time.sleep(WATCH_EVERY_S)
-    msg = (f"{what}: the launcher (pid {parent_pid}) is gone; stopping (a learner "
-           "checkpoints first)")
+    msg = f"{what}: the launcher (pid {parent_pid}) is gone; stopping (a learner checkpoints first)"
     log.warning(msg)
     print(f"ddfg: {msg}", file=sys.stderr, flush=True)
     os.kill(os.getpid(), signal.SIGTERM)
     time.sleep(grace_s)
-    print(f"ddfg: {what}: still running {grace_s:.0f}s after its launcher died; exiting",
-          file=sys.stderr, flush=True)
+    print(
+        f"ddfg: {what}: still running {grace_s:.0f}s after its launcher died; exiting",
+        file=sys.stderr,
+        flush=True,
+    )
     os._exit(1)
 
 
@@ -151,7 +159,10 @@ def start_reaper(what: str):
 
     if not sys.platform.startswith("linux"):
         return None
-    code = (f"from ddfg.lifecycle import _reaper_main; _reaper_main({os.getpid()}, "
-            f"{what!r})")
-    return subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, start_new_session=True)
+    code = f"from ddfg.lifecycle import _reaper_main; _reaper_main({os.getpid()}, {what!r})"
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        start_new_session=True,
+    )

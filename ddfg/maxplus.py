@@ -404,8 +404,11 @@ def max_plus_paper_code(graph: FactorGraph, iterations: int = 4) -> tuple[Tensor
         raise ValueError(f"iterations: expected an int >= 1, got {iterations!r}")
     unary = graph.unary.detach().float()
     B, N, A = unary.shape
-    avail = (graph.avail if graph.avail is not None
-             else torch.ones(B, N, A, dtype=torch.bool, device=unary.device))
+    avail = (
+        graph.avail
+        if graph.avail is not None
+        else torch.ones(B, N, A, dtype=torch.bool, device=unary.device)
+    )
     utility = torch.where(avail, unary, NEG)
     orders = graph.orders
     if not orders:
@@ -441,8 +444,11 @@ def max_plus_paper_code(graph: FactorGraph, iterations: int = 4) -> tuple[Tensor
         incoming = torch.zeros(B, N, A, device=unary.device)
         for d in orders:
             ag = agents[d]
-            incoming.index_put_((bidx.unsqueeze(-1).expand_as(ag).reshape(-1), ag.reshape(-1)),
-                                r[d].reshape(-1, A), accumulate=True)
+            incoming.index_put_(
+                (bidx.unsqueeze(-1).expand_as(ag).reshape(-1), ag.reshape(-1)),
+                r[d].reshape(-1, A),
+                accumulate=True,
+            )
         belief = utility + incoming
         actions = _masked_argmax(belief, avail)
         value = evaluate(graph, actions)

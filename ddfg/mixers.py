@@ -85,8 +85,9 @@ class QTranJointQ(nn.Module):
     ``embed``. forward(h [..., N, H], actions Long[..., N], state [..., S]) -> [...].
     """
 
-    def __init__(self, hidden_dim: int, n_actions: int, state_dim: int, embed: int = 32,
-                 enc: int = 64):
+    def __init__(
+        self, hidden_dim: int, n_actions: int, state_dim: int, embed: int = 32, enc: int = 64
+    ):
         super().__init__()
         self.n_actions = n_actions
         self.encode = mlp(hidden_dim + n_actions, enc, enc)
@@ -132,8 +133,15 @@ class QPlexMixer(nn.Module):
     state [..., S]) -> Q_tot [...].
     """
 
-    def __init__(self, n_agents: int, n_actions: int, state_dim: int, embed: int = 32,
-                 hyper: int = 64, heads: int = 4):
+    def __init__(
+        self,
+        n_agents: int,
+        n_actions: int,
+        state_dim: int,
+        embed: int = 32,
+        hyper: int = 64,
+        heads: int = 4,
+    ):
         super().__init__()
         self.n_agents, self.n_actions, self.heads = n_agents, n_actions, heads
         self.hyper_w = mlp(state_dim, embed, n_agents)

@@ -23,9 +23,19 @@ class AgentRNN(nn.Module):
     ``nn.GRU`` so actors and learner compute identical hidden states.
     """
 
-    def __init__(self, obs_dim: int, n_agents: int, n_actions: int, hidden_dim: int = 64, *,
-                 agent_id: bool = True, last_action: bool = True, encoder: str = "fc",
-                 orthogonal: bool = False, act_on_raw: bool = False):
+    def __init__(
+        self,
+        obs_dim: int,
+        n_agents: int,
+        n_actions: int,
+        hidden_dim: int = 64,
+        *,
+        agent_id: bool = True,
+        last_action: bool = True,
+        encoder: str = "fc",
+        orthogonal: bool = False,
+        act_on_raw: bool = False,
+    ):
         super().__init__()
         if encoder not in RNN_ENCODERS:
             raise ValueError(f"encoder {encoder!r}: expected one of {RNN_ENCODERS}")
@@ -35,8 +45,12 @@ class AgentRNN(nn.Module):
         self.fc = nn.Linear(in_dim, hidden_dim)
         self.enc2 = None
         if encoder == "fc2_ln":
-            self.enc2 = nn.Sequential(nn.LayerNorm(hidden_dim), nn.Linear(hidden_dim, hidden_dim),
-                                      nn.ReLU(), nn.LayerNorm(hidden_dim))
+            self.enc2 = nn.Sequential(
+                nn.LayerNorm(hidden_dim),
+                nn.Linear(hidden_dim, hidden_dim),
+                nn.ReLU(),
+                nn.LayerNorm(hidden_dim),
+            )
         self.gru = nn.GRU(hidden_dim, hidden_dim)
         self.norm = nn.LayerNorm(hidden_dim)
         if orthogonal:
@@ -49,9 +63,17 @@ class AgentRNN(nn.Module):
     @classmethod
     def of(cls, a, spec) -> AgentRNN:
         """From an ``AlgoConfig`` and an ``EnvSpec``."""
-        return cls(spec.obs_dim, spec.n_agents, spec.n_actions, a.hidden_dim,
-                   agent_id=a.agent_id, last_action=a.last_action, encoder=a.rnn_encoder,
-                   orthogonal=a.orthogonal_init, act_on_raw=a.act_on_raw_hidden)
+        return cls(
+            spec.obs_dim,
+            spec.n_agents,
+            spec.n_actions,
+            a.hidden_dim,
+            agent_id=a.agent_id,
+            last_action=a.last_action,
+            encoder=a.rnn_encoder,
+            orthogonal=a.orthogonal_init,
+            act_on_raw=a.act_on_raw_hidden,
+        )
 
     def encode(self, x: Tensor) -> Tensor:
         x = torch.relu(self.fc(x))
@@ -130,8 +152,17 @@ class FactorHeads(nn.Module):
     f_ji(u_j, u_i)) / 2, returned as CP vectors of rank 2K (the two halves side by side).
     """
 
-    def __init__(self, hidden_dim: int, n_actions: int, max_order: int, rank: int = 1,
-                 out_gain: float = 0.01, *, symmetric: bool = False, root: bool = True):
+    def __init__(
+        self,
+        hidden_dim: int,
+        n_actions: int,
+        max_order: int,
+        rank: int = 1,
+        out_gain: float = 0.01,
+        *,
+        symmetric: bool = False,
+        root: bool = True,
+    ):
         """``root=False``: raw products of the slots (order-k payoffs start near gain^k)."""
         super().__init__()
         self.n_actions, self.rank, self.max_order = n_actions, rank, max_order
@@ -171,12 +202,14 @@ class FactorHeads(nn.Module):
             table = cp[..., 0, 0, :]
             for d in range(1, k):
                 table = table.unsqueeze(-1) * cp[..., d, 0, :].reshape(
-                    *cp.shape[:-3], *([1] * d), cp.shape[-1])
+                    *cp.shape[:-3], *([1] * d), cp.shape[-1]
+                )
             return table
         table = cp[..., 0, :, :]  # [..., K, A]
         for d in range(1, k):
             table = table.unsqueeze(-1) * cp[..., d, :, :].reshape(
-                *cp.shape[:-3], cp.shape[-2], *([1] * d), cp.shape[-1])
+                *cp.shape[:-3], cp.shape[-2], *([1] * d), cp.shape[-1]
+            )
         return table.sum(dim=-(k + 1))
 
     @staticmethod

@@ -25,8 +25,17 @@ class ProgressLine:
     """``update(p)`` with ``p``: ``env_steps`` and optionally ``test_return``,
     ``actors_alive``, ``policy_lag`` (versions, median of recent episodes)."""
 
-    def __init__(self, total: int, *, initial: int = 0, desc: str = "", actors: int = 0,
-                 stream=None, every_s: float = 30.0, tty: bool | None = None):
+    def __init__(
+        self,
+        total: int,
+        *,
+        initial: int = 0,
+        desc: str = "",
+        actors: int = 0,
+        stream=None,
+        every_s: float = 30.0,
+        tty: bool | None = None,
+    ):
         self.total, self.initial, self.desc, self.actors = total, initial, desc, actors
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
@@ -40,8 +49,15 @@ class ProgressLine:
         if self.tty:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True,
-                            desc=desc, file=self.stream, smoothing=0.1)
+            self.bar = tqdm(
+                total=total,
+                initial=initial,
+                unit="step",
+                dynamic_ncols=True,
+                desc=desc,
+                file=self.stream,
+                smoothing=0.1,
+            )
 
     def update(self, p: dict) -> None:
         now = time.monotonic()
@@ -75,9 +91,11 @@ class ProgressLine:
         steps = self.steps if steps is None else steps
         pct = 100.0 * steps / max(self.total, 1)
         eta = (self.total - steps) / self.rate if self.rate > 0 else math.inf
-        return (f"{self.desc}: {steps:,}/{self.total:,} env steps ({pct:.1f}%), "
-                f"{self.rate:.0f} steps/s, {self._postfix()}, "
-                f"elapsed {fmt_duration(time.monotonic() - self.t0)}, ETA {fmt_duration(eta)}")
+        return (
+            f"{self.desc}: {steps:,}/{self.total:,} env steps ({pct:.1f}%), "
+            f"{self.rate:.0f} steps/s, {self._postfix()}, "
+            f"elapsed {fmt_duration(time.monotonic() - self.t0)}, ETA {fmt_duration(eta)}"
+        )
 
     def close(self) -> None:
         """Close the bar; a plain log ends with the final count."""
@@ -99,13 +117,18 @@ def run_summary(run_dir: str | Path) -> str:
     lines = read_jsonl(path) if path.exists() else []
     steps = max((int(r.get("env_steps", 0)) for r in lines), default=0)
     wall = max((float(r.get("wall_time", 0.0)) for r in lines), default=0.0)
-    evals = [(int(r["env_steps"]), float(r["test_return_mean"])) for r in lines
-             if "test_return_mean" in r]
+    evals = [
+        (int(r["env_steps"]), float(r["test_return_mean"]))
+        for r in lines
+        if "test_return_mean" in r
+    ]
     out = [f"run {run_dir}: {steps:,} env steps in {fmt_duration(wall)}"]
     if evals:
         best = max(evals, key=lambda e: e[1])
-        out.append(f"  test return: final {evals[-1][1]:.1f} (at {evals[-1][0]:,}), "
-                   f"best {best[1]:.1f} (at {best[0]:,}), {len(evals)} evaluations")
+        out.append(
+            f"  test return: final {evals[-1][1]:.1f} (at {evals[-1][0]:,}), "
+            f"best {best[1]:.1f} (at {best[0]:,}), {len(evals)} evaluations"
+        )
     else:
         out.append("  test return: no evaluation yet")
     curve, ckpt = run_dir / "learning_curve.png", run_dir / "checkpoints" / "latest.pt"

@@ -37,8 +37,10 @@ def prepare_run(cfg: C.Config, *, resume: bool, config_file=None, overrides=None
     stored = run_dir / "config.yaml"
     if not resume:
         if stored.exists() or (run_dir / "checkpoints").exists():
-            raise RunDirError(f"run directory {run_dir} already holds a run; pass --resume to "
-                              "continue it or choose a new run.dir")
+            raise RunDirError(
+                f"run directory {run_dir} already holds a run; pass --resume to "
+                "continue it or choose a new run.dir"
+            )
         run_dir.mkdir(parents=True, exist_ok=True)
         stored.write_text(C.dump(cfg))
         return cfg
@@ -52,11 +54,14 @@ def prepare_run(cfg: C.Config, *, resume: bool, config_file=None, overrides=None
     if overrides:
         merged = C._merge(merged, C.parse_overrides(list(overrides)))
     new = C.from_dict(merged)
-    changed = [k for k in C.config_diff(C.with_defaults(old), new.to_dict())
-               if k not in C.RESUMABLE_KEYS]
+    changed = [
+        k for k in C.config_diff(C.with_defaults(old), new.to_dict()) if k not in C.RESUMABLE_KEYS
+    ]
     if changed:
-        raise RunDirError(f"--resume with another config: {', '.join(changed)} differ from "
-                          f"{stored}; start a new run.dir instead")
+        raise RunDirError(
+            f"--resume with another config: {', '.join(changed)} differ from "
+            f"{stored}; start a new run.dir instead"
+        )
     stored.write_text(C.dump(new))
     return new
 
@@ -88,15 +93,26 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
     """An actor's worker: its own env seeds (per actor and incarnation) and epsilon schedule."""
     a = cfg.algo
     seed = cfg.run.seed + 10_000 * (actor_id + 1) + 101 * incarnation
-    return ActorWorker(make_batch_env(cfg.env, cfg.run.envs_per_actor, seed), policy,
-                       actor_id=actor_id, incarnation=incarnation, seed=seed,
-                       epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish,
-                                              a.epsilon_anneal_steps),
-                       stagger=cfg.run.stagger_episodes)
+    return ActorWorker(
+        make_batch_env(cfg.env, cfg.run.envs_per_actor, seed),
+        policy,
+        actor_id=actor_id,
+        incarnation=incarnation,
+        seed=seed,
+        epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
+        stagger=cfg.run.stagger_episodes,
+    )
 
 
-def train_local(cfg: C.Config, *, resume: bool = False, config_file=None, overrides=None,
-                max_wall_s: float | None = None, prepared: bool = False) -> dict:
+def train_local(
+    cfg: C.Config,
+    *,
+    resume: bool = False,
+    config_file=None,
+    overrides=None,
+    max_wall_s: float | None = None,
+    prepared: bool = False,
+) -> dict:
     """Train in one process until ``run.total_env_steps``; returns the last eval record.
     ``prepared``: the caller already ran ``prepare_run`` (the CLI does)."""
     if not prepared:
@@ -120,9 +136,14 @@ def train_local(cfg: C.Config, *, resume: bool = False, config_file=None, overri
             if bar is not None and time.perf_counter() - last_report >= 0.5:
                 last_report = time.perf_counter()
                 lr = loop.learner
-                bar.update({"env_steps": lr.env_steps, "actors_alive": 1,
-                            "test_return": loop.last_eval.get("test_return_mean"),
-                            "policy_lag": 0})  # (one process: acts on the latest weights)
+                bar.update(
+                    {
+                        "env_steps": lr.env_steps,
+                        "actors_alive": 1,
+                        "test_return": loop.last_eval.get("test_return_mean"),
+                        "policy_lag": 0,
+                    }
+                )  # (one process: acts on the latest weights)
             if loop.done() or (max_wall_s is not None and time.perf_counter() - t0 > max_wall_s):
                 break
             for rec in actor.step():
@@ -158,6 +179,13 @@ def greedy_first_actions(checkpoint, seed: int = 0) -> tuple[int, ...]:
     env = make_batch_env(cfg.env, 1, seed)
     obs, st, avail = env.reset()
     pol = algo.make_policy()
-    out = pol.act(obs, st, avail, env.alive(), torch.full((1, env.n_agents), -1),
-                  pol.initial_state(1), greedy_graph=True)
+    out = pol.act(
+        obs,
+        st,
+        avail,
+        env.alive(),
+        torch.full((1, env.n_agents), -1),
+        pol.initial_state(1),
+        greedy_graph=True,
+    )
     return tuple(int(a) for a in out.actions[0].tolist())

@@ -21,7 +21,11 @@ class EnvSpec:
     def of(cls, env) -> EnvSpec:
         """Spec of a batch env (attributes as in ``ddfg.envs.BatchHOPredatorPrey``)."""
         return cls(
-            n_agents=int(env.n_agents), n_actions=int(env.n_actions), obs_dim=int(env.obs_dim),
-            state_dim=int(env.state_dim), episode_limit=int(env.episode_limit),
-            obs_dtype=np.dtype(env.obs_dtype).name, state_dtype=np.dtype(env.state_dtype).name,
+            n_agents=int(env.n_agents),
+            n_actions=int(env.n_actions),
+            obs_dim=int(env.obs_dim),
+            state_dim=int(env.state_dim),
+            episode_limit=int(env.episode_limit),
+            obs_dtype=np.dtype(env.obs_dtype).name,
+            state_dtype=np.dtype(env.state_dtype).name,
         )

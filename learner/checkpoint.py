@@ -48,8 +48,9 @@ def load(path: str | Path) -> dict:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many types for truncated/garbage files
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a DDFG checkpoint: {e}") \
-            from None
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt or not a DDFG checkpoint: {e}"
+        ) from None
     if not isinstance(obj, dict) or "format" not in obj:
         raise CheckpointError(f"checkpoint {path} is not a DDFG checkpoint (no format field)")
     return obj

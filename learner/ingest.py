@@ -44,8 +44,15 @@ def episode_max_bytes(spec: EpisodeSpec) -> int:
 
 
 class Ingest:
-    def __init__(self, learner, run_id: str, *, metrics=None, max_bytes: int | None = None,
-                 max_pending: int | None = None):
+    def __init__(
+        self,
+        learner,
+        run_id: str,
+        *,
+        metrics=None,
+        max_bytes: int | None = None,
+        max_pending: int | None = None,
+    ):
         """``max_bytes``: the payload size cap (default: ``episode_max_bytes`` of the spec)."""
         self.learner, self.run_id, self.metrics = learner, run_id, metrics
         self.spec = EpisodeSpec.of(learner.spec, learner.algo.n_factors)

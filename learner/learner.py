@@ -29,15 +29,30 @@ class Learner:
         M = self.algo.n_factors
         rp = cfg.replay
         a = cfg.algo
-        norm = (None if not a.reward_normalisation else
-                "standardise" if a.reward_norm_mode == "replay_standardise" else "scale")
-        self.q_replay = EpisodeReplay(rp.q_episodes, spec, M, seed=cfg.run.seed,
-                                      reward_normalisation=norm,
-                                      time_limit_terminal=a.time_limit_terminal)
+        norm = (
+            None
+            if not a.reward_normalisation
+            else "standardise"
+            if a.reward_norm_mode == "replay_standardise"
+            else "scale"
+        )
+        self.q_replay = EpisodeReplay(
+            rp.q_episodes,
+            spec,
+            M,
+            seed=cfg.run.seed,
+            reward_normalisation=norm,
+            time_limit_terminal=a.time_limit_terminal,
+        )
         self.graph_buffer = None
         if self.algo.uses_graph_buffer:
-            self.graph_buffer = EpisodeReplay(rp.graph_episodes, spec, M, store_logp=True,
-                                              time_limit_terminal=a.time_limit_terminal)
+            self.graph_buffer = EpisodeReplay(
+                rp.graph_episodes,
+                spec,
+                M,
+                store_logp=True,
+                time_limit_terminal=a.time_limit_terminal,
+            )
         self.env_steps = 0
         self.episodes = 0
         self.updates = 0  # gradient steps
@@ -68,8 +83,9 @@ class Learner:
         if self.algo.n_factors > 0:
             adj = np.asarray(ep.adjacency, dtype=bool)[:-1]  # [T, N, M], acted-on steps
             orders = adj.sum(axis=1).ravel()
-            self.recent_orders.append(np.bincount(orders, minlength=adj.shape[1] + 1)
-                                      / max(1, orders.size))
+            self.recent_orders.append(
+                np.bincount(orders, minlength=adj.shape[1] + 1) / max(1, orders.size)
+            )
         self.algo.on_episodes(self.episodes)
 
     def ready(self) -> bool:
@@ -84,8 +100,11 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
-        if (self.graph_buffer is not None and len(self.graph_buffer) > 0
-                and self.algo.graph_active(self.env_steps)):
+        if (
+            self.graph_buffer is not None
+            and len(self.graph_buffer) > 0
+            and self.algo.graph_active(self.env_steps)
+        ):
             job = self.algo.graph_job(self.graph_buffer.latest())
             if self.algo.concurrent_graph_job:
                 # the job reads a snapshot: run it on the second core beside the Q steps
@@ -121,16 +140,25 @@ class Learner:
         return self.algo.weights()
 
     def counters(self) -> dict[str, int]:
-        return {"env_steps": self.env_steps, "episodes": self.episodes, "updates": self.updates,
-                "rounds": self.rounds, "version": self.version, "pending": self.pending}
+        return {
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "updates": self.updates,
+            "rounds": self.rounds,
+            "version": self.version,
+            "pending": self.pending,
+        }
 
     # --- checkpoint state (tensors and plain numbers: weights_only-loadable) ---
 
     def state_dict(self, *, with_q_buffer: bool) -> dict:
-        out = {"algo": self.algo.state_dict(), "counters": self.counters(),
-               "train_time": self.train_time,
-               "torch_rng": torch.get_rng_state(),
-               "replay_rng": _rng_state(self.q_replay.rng)}
+        out = {
+            "algo": self.algo.state_dict(),
+            "counters": self.counters(),
+            "train_time": self.train_time,
+            "torch_rng": torch.get_rng_state(),
+            "replay_rng": _rng_state(self.q_replay.rng),
+        }
         if self.graph_buffer is not None:
             out["graph_buffer"] = self.graph_buffer.state_dict()
         if with_q_buffer:
@@ -154,8 +182,12 @@ class Learner:
 def _rng_state(rng: np.random.Generator) -> dict:
     st = rng.bit_generator.state
     # 128-bit PCG64 words as strings: plain, and loadable with weights_only=True
-    return {"state": str(st["state"]["state"]), "inc": str(st["state"]["inc"]),
-            "has_uint32": int(st["has_uint32"]), "uinteger": int(st["uinteger"])}
+    return {
+        "state": str(st["state"]["state"]),
+        "inc": str(st["state"]["inc"]),
+        "has_uint32": int(st["has_uint32"]),
+        "uinteger": int(st["uinteger"]),
+    }
 
 
 def _set_rng_state(rng: np.random.Generator, s: dict) -> None:

@@ -31,19 +31,31 @@ EVAL_SEED_OFFSET = 1_000_003  # eval envs never share seeds with training envs
 
 def check_checkpoint_config(state: dict, cfg: C.Config, path) -> None:
     if state.get("format") != CHECKPOINT_FORMAT:
-        raise ckpt.CheckpointError(f"checkpoint {path} has format {state.get('format')!r}, "
-                                   f"expected {CHECKPOINT_FORMAT!r}")
-    diff = [k for k in C.config_diff(C.with_defaults(state["config"]), cfg.to_dict())
-            if k not in C.RESUMABLE_KEYS]
+        raise ckpt.CheckpointError(
+            f"checkpoint {path} has format {state.get('format')!r}, expected {CHECKPOINT_FORMAT!r}"
+        )
+    diff = [
+        k
+        for k in C.config_diff(C.with_defaults(state["config"]), cfg.to_dict())
+        if k not in C.RESUMABLE_KEYS
+    ]
     if diff:
-        raise ckpt.CheckpointError(f"checkpoint {path} was made with another config: "
-                                   f"{', '.join(diff)} differ")
+        raise ckpt.CheckpointError(
+            f"checkpoint {path} was made with another config: {', '.join(diff)} differ"
+        )
 
 
 class LearnerLoop:
-    def __init__(self, cfg: C.Config, spec: EnvSpec, *, resume: bool,
-                 publish: Callable[[bytes], None] | None = None,
-                 metrics: LearnerMetrics | None = None, max_pending: int | None = None):
+    def __init__(
+        self,
+        cfg: C.Config,
+        spec: EnvSpec,
+        *,
+        resume: bool,
+        publish: Callable[[bytes], None] | None = None,
+        metrics: LearnerMetrics | None = None,
+        max_pending: int | None = None,
+    ):
         self.cfg, self.spec = cfg, spec
         self.run_dir = Path(cfg.run.dir)
         self.publish = publish
@@ -129,8 +141,9 @@ class LearnerLoop:
         self.next_eval = (lr.env_steps // every + 1) * every
 
         def job() -> dict:
-            return evaluate_policy(self.eval_env, self.eval_policy, self.cfg.eval.episodes,
-                                   seed=seed)
+            return evaluate_policy(
+                self.eval_env, self.eval_policy, self.cfg.eval.episodes, seed=seed
+            )
 
         if self.cfg.eval.background and not force:
             if self._eval_pool is None:
@@ -162,11 +175,17 @@ class LearnerLoop:
     def save(self, extra: dict | None = None) -> None:
         if extra is not None:
             self.extra_state = extra
-        ckpt.save_atomic({
-            "format": CHECKPOINT_FORMAT, "config": C.stored_dict(self.cfg),
-            "learner": self.learner.state_dict(with_q_buffer=self.cfg.checkpoint.keep_q_buffer),
-            "wall_time": self.wall(), "next_eval": self.next_eval, "extra": self.extra_state,
-        }, self.ckpt_path)
+        ckpt.save_atomic(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "config": C.stored_dict(self.cfg),
+                "learner": self.learner.state_dict(with_q_buffer=self.cfg.checkpoint.keep_q_buffer),
+                "wall_time": self.wall(),
+                "next_eval": self.next_eval,
+                "extra": self.extra_state,
+            },
+            self.ckpt_path,
+        )
         self.last_ckpt = time.perf_counter()
 
     def close(self, extra: dict | None = None) -> None:
@@ -191,6 +210,13 @@ class LearnerLoop:
     def _encode_weights(self) -> bytes:
         lr = self.learner
         tensors = {k: v.numpy() for k, v in lr.weights().items()}
-        return encode(make_weights(run=self.cfg.run.id, sender="learner", version=lr.version,
-                                   learner_step=lr.updates, env_steps=lr.env_steps,
-                                   tensors=tensors))
+        return encode(
+            make_weights(
+                run=self.cfg.run.id,
+                sender="learner",
+                version=lr.version,
+                learner_step=lr.updates,
+                env_steps=lr.env_steps,
+                tensors=tensors,
+            )
+        )

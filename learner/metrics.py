@@ -19,8 +19,10 @@ class JsonlLog:
         self._f = open(self.path, "a", buffering=1)
 
     def write(self, record: dict) -> None:
-        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                 for k, v in record.items()}
+        clean = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in record.items()
+        }
         self._f.write(json.dumps(clean, sort_keys=True) + "\n")
 
     def close(self) -> None:
@@ -44,16 +46,21 @@ class LearnerMetrics:
         r = self.registry = CollectorRegistry()
         self.env_steps = Counter("ddfg_env_steps", "Env steps received", registry=r)
         self.episodes = Counter("ddfg_episodes_received", "Episodes accepted", registry=r)
-        self.rejected = Counter("ddfg_messages_rejected", "Messages dropped", ["reason"],
-                                registry=r)
+        self.rejected = Counter(
+            "ddfg_messages_rejected", "Messages dropped", ["reason"], registry=r
+        )
         self.updates = Counter("ddfg_learner_updates", "Gradient steps", registry=r)
-        self.weights_version = Gauge("ddfg_weights_version", "Published weights version",
-                                     registry=r)
-        self.policy_lag = Histogram("ddfg_policy_lag", "Versions between acting and learning",
-                                    buckets=(0, 1, 2, 3, 4, 6, 8, 12, 16, 32, 64), registry=r)
+        self.weights_version = Gauge(
+            "ddfg_weights_version", "Published weights version", registry=r
+        )
+        self.policy_lag = Histogram(
+            "ddfg_policy_lag",
+            "Versions between acting and learning",
+            buckets=(0, 1, 2, 3, 4, 6, 8, 12, 16, 32, 64),
+            registry=r,
+        )
         self.actors_alive = Gauge("ddfg_actors_alive", "Actors with a live token", registry=r)
-        self.replay = Gauge("ddfg_replay_episodes", "Episodes in a buffer", ["buffer"],
-                            registry=r)
+        self.replay = Gauge("ddfg_replay_episodes", "Episodes in a buffer", ["buffer"], registry=r)
         self.test_return = Gauge("ddfg_test_return", "Mean greedy test return", registry=r)
 
     def register_actors(self, ingest) -> None:
@@ -78,15 +85,21 @@ class ActorCollector:
         self.ingest = ingest
 
     def collect(self):
-        eps = CounterMetricFamily("ddfg_actor_episodes", "Episodes accepted per actor",
-                                  labels=["actor"])
+        eps = CounterMetricFamily(
+            "ddfg_actor_episodes", "Episodes accepted per actor", labels=["actor"]
+        )
         for actor, n in sorted(list(self.ingest.by_actor.items())):
             eps.add_metric([str(actor)], n)
-        last = GaugeMetricFamily("ddfg_actor_weights_version",
-                                 "Weights version of the actor's last episode", labels=["actor"])
-        count = GaugeMetricFamily("ddfg_actor_weights_versions",
-                                  "Weight versions the actor's episodes went through",
-                                  labels=["actor"])
+        last = GaugeMetricFamily(
+            "ddfg_actor_weights_version",
+            "Weights version of the actor's last episode",
+            labels=["actor"],
+        )
+        count = GaugeMetricFamily(
+            "ddfg_actor_weights_versions",
+            "Weight versions the actor's episodes went through",
+            labels=["actor"],
+        )
         for actor, (v, n) in sorted(list(self.ingest.versions_by_actor.items())):
             last.add_metric([str(actor)], v)
             count.add_metric([str(actor)], n)

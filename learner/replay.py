@@ -18,9 +18,17 @@ from ddfg.spec import EnvSpec
 class EpisodeReplay:
     """Ring buffer of whole episodes; ``sample`` pads a batch to its longest episode."""
 
-    def __init__(self, capacity: int, spec: EnvSpec, n_factors: int, *, store_logp: bool = False,
-                 reward_normalisation: str | bool | None = None,
-                 time_limit_terminal: bool = False, seed: int = 0):
+    def __init__(
+        self,
+        capacity: int,
+        spec: EnvSpec,
+        n_factors: int,
+        *,
+        store_logp: bool = False,
+        reward_normalisation: str | bool | None = None,
+        time_limit_terminal: bool = False,
+        seed: int = 0,
+    ):
         """``reward_normalisation``: None/False (raw rewards), ``"scale"`` (True: divide by
         the std of every reward inserted since the start) or ``"standardise"`` ((r - mean)
         / std over the steps stored now). ``time_limit_terminal``: an episode of the env's
@@ -30,8 +38,10 @@ class EpisodeReplay:
         if reward_normalisation is True:
             reward_normalisation = "scale"
         if reward_normalisation not in (None, False, "scale", "standardise"):
-            raise ValueError(f"reward_normalisation={reward_normalisation!r}: expected None, "
-                             "'scale' or 'standardise'")
+            raise ValueError(
+                f"reward_normalisation={reward_normalisation!r}: expected None, "
+                "'scale' or 'standardise'"
+            )
         self.store_logp, self.reward_normalisation = store_logp, reward_normalisation or None
         self.time_limit_terminal = time_limit_terminal
         self.adj_bytes = (N * n_factors + 7) // 8
@@ -59,8 +69,19 @@ class EpisodeReplay:
         return self.size
 
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.obs, self.state, self.avail, self.alive, self.actions,
-                                       self.rewards, self.adj, self.logp))
+        return sum(
+            a.nbytes
+            for a in (
+                self.obs,
+                self.state,
+                self.avail,
+                self.alive,
+                self.actions,
+                self.rewards,
+                self.adj,
+                self.logp,
+            )
+        )
 
     def insert(self, ep) -> int:
         """Store one episode (attributes as ``protocol.messages.Episode``); returns its slot."""
@@ -171,16 +192,33 @@ class EpisodeReplay:
 
     # --- checkpointing (plain tensors and numbers only: loads with weights_only=True) ---
 
-    _ARRAYS = ("obs", "state", "avail", "alive", "actions", "rewards", "adj", "logp", "lengths",
-               "terminated", "version", "r_sum", "r_sq")
+    _ARRAYS = (
+        "obs",
+        "state",
+        "avail",
+        "alive",
+        "actions",
+        "rewards",
+        "adj",
+        "logp",
+        "lengths",
+        "terminated",
+        "version",
+        "r_sum",
+        "r_sq",
+    )
 
     def state_dict(self) -> dict:
         n = self.size
         order = (self.pos - n + np.arange(n)) % self.capacity  # oldest first
-        out = {k: torch.from_numpy(np.ascontiguousarray(getattr(self, k)[order]))
-               for k in self._ARRAYS if getattr(self, k).ndim > 1 or k != "logp"}
-        out.update(size=n, inserted=self.inserted, r_count=self.r_count, r_mean=self.r_mean,
-                   r_m2=self.r_m2)
+        out = {
+            k: torch.from_numpy(np.ascontiguousarray(getattr(self, k)[order]))
+            for k in self._ARRAYS
+            if getattr(self, k).ndim > 1 or k != "logp"
+        }
+        out.update(
+            size=n, inserted=self.inserted, r_count=self.r_count, r_mean=self.r_mean, r_m2=self.r_m2
+        )
         return out
 
     def load_state_dict(self, s: dict) -> None:
@@ -188,7 +226,7 @@ class EpisodeReplay:
         for k in self._ARRAYS:
             if k in s:
                 src = s[k].numpy()
-                getattr(self, k)[:n] = src[len(src) - n:]
+                getattr(self, k)[:n] = src[len(src) - n :]
         self.size, self.pos = n, n % self.capacity
         if "r_sum" not in s:  # a checkpoint from before the per-slot sums
             valid = np.arange(self.rewards.shape[1])[None, :] < self.lengths[:n, None]

@@ -39,16 +39,28 @@ def learner_transport(cfg: C.Config) -> ZenohTransport:
     """Listen on ``transport.listen`` (processes/ray) and/or connect to a router (compose)."""
     t = cfg.transport
     return ZenohTransport(
-        mode="peer", listen=t.listen or (), connect=t.connect if not t.listen else (),
-        user=t.user if not t.listen else None, password=t.password if not t.listen else None,
-        dictionary_file=t.dictionary_file, tls=t.tls or None,
-        connect_deadline_s=t.connect_deadline_s)
+        mode="peer",
+        listen=t.listen or (),
+        connect=t.connect if not t.listen else (),
+        user=t.user if not t.listen else None,
+        password=t.password if not t.listen else None,
+        dictionary_file=t.dictionary_file,
+        tls=t.tls or None,
+        connect_deadline_s=t.connect_deadline_s,
+    )
 
 
 class LearnerService:
-    def __init__(self, cfg: C.Config, *, resume: bool, transport=None,
-                 stop: threading.Event | None = None, stop_actors_on_interrupt: bool = True,
-                 progress: Callable[[dict], None] | None = None):
+    def __init__(
+        self,
+        cfg: C.Config,
+        *,
+        resume: bool,
+        transport=None,
+        stop: threading.Event | None = None,
+        stop_actors_on_interrupt: bool = True,
+        progress: Callable[[dict], None] | None = None,
+    ):
         """``progress``: called about once a second with ``progress_report()`` (the
         launcher's progress line). ``stop_actors_on_interrupt``: when ``stop`` ends the
         service before the budget, tell the actors to stop too (Ray: the driver owns the
@@ -67,16 +79,26 @@ class LearnerService:
         from ddfg.runner import env_spec
 
         rp = cfg.replay
-        self.loop = LearnerLoop(cfg, env_spec(cfg), resume=resume, publish=self._publish,
-                                metrics=self.metrics,
-                                max_pending=4 * rp.update_every_episodes + QUEUE_EPISODES)
+        self.loop = LearnerLoop(
+            cfg,
+            env_spec(cfg),
+            resume=resume,
+            publish=self._publish,
+            metrics=self.metrics,
+            max_pending=4 * rp.update_every_episodes + QUEUE_EPISODES,
+        )
         self.run = cfg.run.id
         self.metrics.register_actors(self.loop.ingest)
         lr = self.loop.learner
         self.metrics.weights_version.set(lr.version)  # a resumed run's, before any update
         if resume and self.loop.ckpt_path.exists():
-            log.info("resumed %s at env_steps=%d updates=%d version=%d", self.loop.ckpt_path,
-                     lr.env_steps, lr.updates, lr.version)
+            log.info(
+                "resumed %s at env_steps=%d updates=%d version=%d",
+                self.loop.ckpt_path,
+                lr.env_steps,
+                lr.updates,
+                lr.version,
+            )
             self.loop.record({"resumed": True})
         else:
             self.loop.save()  # a run killed before its first periodic checkpoint still resumes
@@ -117,8 +139,9 @@ class LearnerService:
             if cfg.metrics.port:
                 http = self.metrics.serve(cfg.metrics.port, addr=metrics_addr(cfg))
             handles += [
-                t.declare_queryable(keys.weights_latest(self.run),
-                                    lambda: self.loop.latest_weights),
+                t.declare_queryable(
+                    keys.weights_latest(self.run), lambda: self.loop.latest_weights
+                ),
                 t.subscribe(keys.episodes_all(self.run), self._on_episode),
                 t.watch_liveliness(keys.alive_all(self.run), self._on_alive),
                 t.liveliness_token(keys.alive(self.run, "learner", "0")),
@@ -149,14 +172,19 @@ class LearnerService:
             # (no session, no goodbye: a put would retry opening it for the whole deadline)
             if serving and not (self.loop.done() or self.stop_actors_on_interrupt):
                 self._status("interrupted")  # actors wait for a learner to come back
-                log.info("interrupted at env_steps=%d version=%d: actors pause until a "
-                         "learner is back", self.loop.learner.env_steps,
-                         self.loop.learner.version)
+                log.info(
+                    "interrupted at env_steps=%d version=%d: actors pause until a learner is back",
+                    self.loop.learner.env_steps,
+                    self.loop.learner.version,
+                )
             elif serving:  # the run is over: every actor stops
                 self._status("stopping")
                 try:
-                    t.put(keys.control(self.run), encode(Control(
-                        run=self.run, sender="learner", command="stop")), block=True)
+                    t.put(
+                        keys.control(self.run),
+                        encode(Control(run=self.run, sender="learner", command="stop")),
+                        block=True,
+                    )
                 except Exception as e:  # the transport may already be gone
                     log.warning("could not broadcast stop: %s", e)
             self.loop.close()
@@ -173,22 +201,30 @@ class LearnerService:
         lr, lags = self.loop.learner, self.loop.ingest.recent_lags
         with self._lock:
             alive = len(self.actors)
-        return {"env_steps": lr.env_steps, "episodes": lr.episodes, "updates": lr.updates,
-                "version": lr.version, "test_return": self.loop.last_eval.get("test_return_mean"),
-                "actors_alive": alive, "policy_lag": float(np.median(lags)) if lags else None}
+        return {
+            "env_steps": lr.env_steps,
+            "episodes": lr.episodes,
+            "updates": lr.updates,
+            "version": lr.version,
+            "test_return": self.loop.last_eval.get("test_return_mean"),
+            "actors_alive": alive,
+            "policy_lag": float(np.median(lags)) if lags else None,
+        }
 
     def _status(self, state: str) -> None:
         lr = self.loop.learner
-        msg = Status(run=self.run, sender="learner", env_steps=lr.env_steps,
-                     version=lr.version, state=state)
+        msg = Status(
+            run=self.run, sender="learner", env_steps=lr.env_steps, version=lr.version, state=state
+        )
         try:
             self.transport.put(keys.status(self.run), encode(msg), block=False)
         except Exception as e:
             log.debug("status put failed: %s", e)
 
 
-def run_learner(cfg: C.Config, *, resume: bool,
-                progress: Callable[[dict], None] | None = None) -> dict:
+def run_learner(
+    cfg: C.Config, *, resume: bool, progress: Callable[[dict], None] | None = None
+) -> dict:
     """Entry point of a learner process: SIGTERM/SIGINT stop it cleanly (checkpoint kept)."""
     import torch
 
@@ -199,6 +235,12 @@ def run_learner(cfg: C.Config, *, resume: bool,
     stop = stop_on_signals()
     check_ports(cfg)
     with learner_transport(cfg) as transport:
-        svc = LearnerService(cfg, resume=resume, transport=transport, stop=stop,
-                             stop_actors_on_interrupt=False, progress=progress)
+        svc = LearnerService(
+            cfg,
+            resume=resume,
+            transport=transport,
+            stop=stop,
+            stop_actors_on_interrupt=False,
+            progress=progress,
+        )
         return svc.serve()

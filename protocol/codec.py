@@ -105,8 +105,11 @@ def _dec_array(v: Any, where: str) -> np.ndarray:
         raise ProtocolError(BAD_ARRAY, f"{where}: data is not bin")
     if not isinstance(dtype, str) or dtype not in DTYPES:
         raise ProtocolError(BAD_DTYPE, f"{where}: dtype {dtype!r} not allowed")
-    if (not isinstance(shape, list) or len(shape) > MAX_NDIM
-            or not all(type(d) is int and 0 <= d < MAX_DIM for d in shape)):
+    if (
+        not isinstance(shape, list)
+        or len(shape) > MAX_NDIM
+        or not all(type(d) is int and 0 <= d < MAX_DIM for d in shape)
+    ):
         raise ProtocolError(BAD_SHAPE, f"{where}: bad shape {shape!r}")
     n = math.prod(shape)
     dt = np.dtype(dtype).newbyteorder("<")
@@ -159,8 +162,13 @@ def _no_ext(code: int, data: bytes) -> Any:
     raise ValueError(f"ext type {code}")
 
 
-def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_BYTES, run: str | None = None,
-           expect: type[Message] | tuple[type[Message], ...] | None = None) -> Message:
+def decode(
+    data: bytes,
+    *,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    run: str | None = None,
+    expect: type[Message] | tuple[type[Message], ...] | None = None,
+) -> Message:
     """The message in ``data``; raises ``ProtocolError`` (and nothing else) when it is bad.
 
     ``max_bytes`` caps the payload before anything is unpacked; ``run`` (optional) rejects
@@ -174,10 +182,17 @@ def decode(data: bytes, *, max_bytes: int = DEFAULT_MAX_BYTES, run: str | None =
     try:
         # explicit caps: no length prefix can make msgpack allocate beyond the payload size
         obj = msgpack.unpackb(
-            data, raw=False, use_list=True, strict_map_key=True, ext_hook=_no_ext,
-            max_bin_len=max_bytes, max_str_len=min(max_bytes, 1 << 20),
-            max_array_len=min(max_bytes, 1 << 16), max_map_len=min(max_bytes, 1 << 16),
-            max_ext_len=0)
+            data,
+            raw=False,
+            use_list=True,
+            strict_map_key=True,
+            ext_hook=_no_ext,
+            max_bin_len=max_bytes,
+            max_str_len=min(max_bytes, 1 << 20),
+            max_array_len=min(max_bytes, 1 << 16),
+            max_map_len=min(max_bytes, 1 << 16),
+            max_ext_len=0,
+        )
     except Exception as e:  # msgpack raises several types (ExtraData, FormatError, ...)
         raise ProtocolError(NOT_MSGPACK, f"{type(e).__name__}: {e}") from None
     try:
@@ -194,8 +209,7 @@ def _decode_obj(obj: Any, run: str | None, expect: Any) -> Message:
     if "schema" not in obj:
         raise ProtocolError(MISSING_FIELD, "schema")
     if type(obj["schema"]) is not int or obj["schema"] != SCHEMA_VERSION:
-        raise ProtocolError(SCHEMA, f"schema {obj['schema']!r}, this side speaks "
-                            f"{SCHEMA_VERSION}")
+        raise ProtocolError(SCHEMA, f"schema {obj['schema']!r}, this side speaks {SCHEMA_VERSION}")
     if "kind" not in obj:
         raise ProtocolError(MISSING_FIELD, "kind")
     kind = obj["kind"]
@@ -207,8 +221,9 @@ def _decode_obj(obj: Any, run: str | None, expect: Any) -> Message:
     fields = dataclasses.fields(cls)
     extra = set(obj) - {f.name for f in fields} - {"kind"}
     if extra:
-        raise ProtocolError(SCHEMA, f"fields not in schema {SCHEMA_VERSION}: "
-                            f"{sorted(map(repr, extra))}")
+        raise ProtocolError(
+            SCHEMA, f"fields not in schema {SCHEMA_VERSION}: {sorted(map(repr, extra))}"
+        )
     # cheap header checks first: a wrong run is rejected before any array is copied
     for name in ("run", "sender"):
         if name not in obj:
@@ -221,6 +236,5 @@ def _decode_obj(obj: Any, run: str | None, expect: Any) -> Message:
     for f in fields:
         if f.name not in obj:
             raise ProtocolError(MISSING_FIELD, f.name)
-        values[f.name] = _dec_value(f.metadata["wire"], obj[f.name], f.name,
-                                    f.metadata["choices"])
+        values[f.name] = _dec_value(f.metadata["wire"], obj[f.name], f.name, f.metadata["choices"])
     return cls(**values)

@@ -20,10 +20,23 @@ RUN_ID = "run_id"  # a message of another run
 SEQUENCE = "sequence"  # a replayed or stale (actor, incarnation, seq)
 SPEC = "spec"  # values inconsistent with the env spec (length, action range, masks, graph)
 
-REASONS = frozenset({
-    TOO_LARGE, NOT_MSGPACK, SCHEMA, KIND, MISSING_FIELD, BAD_TYPE, BAD_ARRAY, BAD_DTYPE,
-    BAD_SHAPE, NON_FINITE, RUN_ID, SEQUENCE, SPEC,
-})
+REASONS = frozenset(
+    {
+        TOO_LARGE,
+        NOT_MSGPACK,
+        SCHEMA,
+        KIND,
+        MISSING_FIELD,
+        BAD_TYPE,
+        BAD_ARRAY,
+        BAD_DTYPE,
+        BAD_SHAPE,
+        NON_FINITE,
+        RUN_ID,
+        SEQUENCE,
+        SPEC,
+    }
+)
 
 
 class ProtocolError(ValueError):

@@ -16,8 +16,10 @@ def chunk(value: object, what: str = "key chunk") -> str:
     """``value`` as one literal key chunk; ValueError if it cannot be one."""
     s = str(value)
     if not s or _FORBIDDEN & set(s) or s.startswith("@") or s != s.strip():
-        raise ValueError(f"{what} {s!r} is not a valid key chunk (non-empty, no "
-                         f"'/', '*', '$', '?', '#', no leading '@' or surrounding spaces)")
+        raise ValueError(
+            f"{what} {s!r} is not a valid key chunk (non-empty, no "
+            f"'/', '*', '$', '?', '#', no leading '@' or surrounding spaces)"
+        )
     return s
 
 

@@ -60,8 +60,10 @@ class Message:
         # arrays compare by dtype, shape and values (NaN == NaN), not element-wise
         if type(other) is not type(self):
             return NotImplemented
-        return all(_values_equal(getattr(self, f.name), getattr(other, f.name))
-                   for f in dataclasses.fields(self))
+        return all(
+            _values_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in dataclasses.fields(self)
+        )
 
     __hash__ = None  # mutable, holds arrays
 
@@ -98,7 +100,15 @@ class Episode(Message):
     episode_return: float = _f("float")
 
     ARRAYS: ClassVar[tuple[str, ...]] = (
-        "obs", "state", "avail", "alive", "actions", "rewards", "adjacency", "graph_logp")
+        "obs",
+        "state",
+        "avail",
+        "alive",
+        "actions",
+        "rewards",
+        "adjacency",
+        "graph_logp",
+    )
 
     @property
     def T(self) -> int:
@@ -207,10 +217,24 @@ def weights_hash(tensors: Mapping[str, Any]) -> str:
     return h.hexdigest()
 
 
-def make_weights(*, run: str, sender: str, version: int, learner_step: int, env_steps: int,
-                 tensors: Mapping[str, Any]) -> Weights:
+def make_weights(
+    *,
+    run: str,
+    sender: str,
+    version: int,
+    learner_step: int,
+    env_steps: int,
+    tensors: Mapping[str, Any],
+) -> Weights:
     """Weights with the hash filled in. ``tensors``: name -> array-like (CPU torch tensors
     work: they convert through ``np.asarray``; call ``.detach()`` first)."""
     arrays = {str(k): canonical_array(v) for k, v in tensors.items()}
-    return Weights(run=run, sender=sender, version=int(version), learner_step=int(learner_step),
-                   env_steps=int(env_steps), hash=weights_hash(arrays), tensors=arrays)
+    return Weights(
+        run=run,
+        sender=sender,
+        version=int(version),
+        learner_step=int(learner_step),
+        env_steps=int(env_steps),
+        hash=weights_hash(arrays),
+        tensors=arrays,
+    )

@@ -8,9 +8,18 @@ from protocol.messages import Episode
 from protocol.validate import EpisodeSpec
 
 
-def random_episode(spec: EpisodeSpec, T: int, *, rng: np.random.Generator | int = 0,
-                   run: str = "test", actor_id: int = 0, incarnation: int = 0, seq: int = 0,
-                   weights_version: int = 0, max_order: int = 2) -> Episode:
+def random_episode(
+    spec: EpisodeSpec,
+    T: int,
+    *,
+    rng: np.random.Generator | int = 0,
+    run: str = "test",
+    actor_id: int = 0,
+    incarnation: int = 0,
+    seq: int = 0,
+    weights_version: int = 0,
+    max_order: int = 2,
+) -> Episode:
     """A T-step episode that passes ``validate_episode(ep, spec, run)``.
 
     Every agent has action 0 available at every step (plus random others) and takes an
@@ -36,12 +45,22 @@ def random_episode(spec: EpisodeSpec, T: int, *, rng: np.random.Generator | int 
             adjacency[t, rng.choice(N, size=k, replace=False), j] = True
     rewards = rng.standard_normal(T).astype(np.float32)
     return Episode(
-        run=run, sender=f"actor/{actor_id}", actor_id=actor_id, incarnation=incarnation,
-        seq=seq, weights_version=weights_version, seed=int(rng.integers(0, 2**31)),
-        env_steps=T, obs=arr((T + 1, N, spec.obs_dim), spec.obs_dtype),
-        state=arr((T + 1, spec.state_dim), spec.state_dtype), avail=avail,
-        alive=np.ones((T + 1, N), dtype=np.uint8), actions=actions, rewards=rewards,
+        run=run,
+        sender=f"actor/{actor_id}",
+        actor_id=actor_id,
+        incarnation=incarnation,
+        seq=seq,
+        weights_version=weights_version,
+        seed=int(rng.integers(0, 2**31)),
+        env_steps=T,
+        obs=arr((T + 1, N, spec.obs_dim), spec.obs_dtype),
+        state=arr((T + 1, spec.state_dim), spec.state_dtype),
+        avail=avail,
+        alive=np.ones((T + 1, N), dtype=np.uint8),
+        actions=actions,
+        rewards=rewards,
         adjacency=adjacency,
         graph_logp=-rng.random((T + 1, M)).astype(np.float32) * 3.0,
-        terminated=bool(rng.integers(0, 2)), episode_return=float(rewards.sum()),
+        terminated=bool(rng.integers(0, 2)),
+        episode_return=float(rewards.sum()),
     )

@@ -131,12 +131,14 @@ def check_key_expr(ke: str) -> list[str]:
             raise ValueError(f"key expression {ke!r}: empty chunk")
         if c in ("*", "**"):
             if c == "**" and i + 1 < len(chunks) and chunks[i + 1] in ("*", "**"):
-                raise ValueError(f"key expression {ke!r} is not canonical "
-                                 f"('**/**' -> '**', '**/*' -> '*/**')")
+                raise ValueError(
+                    f"key expression {ke!r} is not canonical ('**/**' -> '**', '**/*' -> '*/**')"
+                )
             continue
         if set(c) & set("*$?#"):
-            raise ValueError(f"key expression {ke!r}: bad chunk {c!r} "
-                             f"(sub-chunk wildcards are not supported)")
+            raise ValueError(
+                f"key expression {ke!r}: bad chunk {c!r} (sub-chunk wildcards are not supported)"
+            )
     return chunks
 
 
@@ -321,8 +323,9 @@ class InProcessTransport:
 
     def watch_liveliness(self, key_expr: str, on_change: LivelinessCallback) -> Handle:
         self._check_open()
-        return self._track(self.hub.watch_liveliness(key_expr, on_change),
-                           f"liveliness watcher {key_expr}")
+        return self._track(
+            self.hub.watch_liveliness(key_expr, on_change), f"liveliness watcher {key_expr}"
+        )
 
     def close(self) -> None:
         with self._lock:
@@ -418,12 +421,21 @@ class ZenohTransport:
 
     MAX_PUBLISHERS = 1024  # cached publishers; beyond that puts go through session.put
 
-    def __init__(self, mode: str = "peer", listen: str | Iterable[str] | None = (),
-                 connect: str | Iterable[str] | None = (), *, user: str | None = None,
-                 password: str | None = None, dictionary_file: str | os.PathLike | None = None,
-                 tls: Mapping[str, Any] | None = None, connect_deadline_s: float = 30.0,
-                 retry_initial_s: float = 0.5, retry_max_s: float = 5.0,
-                 config_overrides: Mapping[str, Any] | None = None):
+    def __init__(
+        self,
+        mode: str = "peer",
+        listen: str | Iterable[str] | None = (),
+        connect: str | Iterable[str] | None = (),
+        *,
+        user: str | None = None,
+        password: str | None = None,
+        dictionary_file: str | os.PathLike | None = None,
+        tls: Mapping[str, Any] | None = None,
+        connect_deadline_s: float = 30.0,
+        retry_initial_s: float = 0.5,
+        retry_max_s: float = 5.0,
+        config_overrides: Mapping[str, Any] | None = None,
+    ):
         if mode not in ("peer", "client", "router"):
             raise ValueError(f"mode must be peer, client or router, not {mode!r}")
         if (user is None) != (password is None):
@@ -463,16 +475,21 @@ class ZenohTransport:
     def __getstate__(self) -> dict[str, Any]:
         if self._session is not None:
             raise TypeError("an open ZenohTransport cannot be pickled; pass it unopened")
-        return {k: v for k, v in self.__dict__.items()
-                if k not in ("_session", "_pid", "_lock", "_publishers", "_handles", "_closed")}
+        return {
+            k: v
+            for k, v in self.__dict__.items()
+            if k not in ("_session", "_pid", "_lock", "_publishers", "_handles", "_closed")
+        }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._init_runtime()
 
     def __repr__(self) -> str:
-        return (f"ZenohTransport(mode={self.mode!r}, listen={self.listen}, "
-                f"connect={self.connect}, user={self.user!r})")
+        return (
+            f"ZenohTransport(mode={self.mode!r}, listen={self.listen}, "
+            f"connect={self.connect}, user={self.user!r})"
+        )
 
     def zenoh_config(self) -> Any:
         """The ``zenoh.Config`` this transport opens with."""
@@ -523,7 +540,8 @@ class ZenohTransport:
                     raise TransportError(
                         f"Zenoh session opened in pid {self._pid} used in pid {os.getpid()}: "
                         "a session does not survive fork(); create the transport in the "
-                        "process that uses it (multiprocessing start method 'spawn')")
+                        "process that uses it (multiprocessing start method 'spawn')"
+                    )
                 return self._session
             self._session = self._open_with_retry()
             self._pid = os.getpid()
@@ -546,11 +564,15 @@ class ZenohTransport:
             except zenoh.ZError as e:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    hint = (" (nothing listening there, or it rejected our credentials)"
-                            if self.connect else " (address in use or not local?)")
+                    hint = (
+                        " (nothing listening there, or it rejected our credentials)"
+                        if self.connect
+                        else " (address in use or not local?)"
+                    )
                     raise TransportError(
                         f"cannot {what} {self._where()} after {attempts} attempts in "
-                        f"{self.connect_deadline_s:g}s{hint}: {e}") from None
+                        f"{self.connect_deadline_s:g}s{hint}: {e}"
+                    ) from None
                 wait = min(delay, left)
                 logger.warning("cannot %s %s, retrying in %.1fs", what, self._where(), wait)
                 time.sleep(wait)
@@ -586,7 +608,8 @@ class ZenohTransport:
                 if len(self._publishers) < self.MAX_PUBLISHERS:
                     try:
                         pub = self._publishers[k] = s.declare_publisher(
-                            key, congestion_control=cc, express=bool(express))
+                            key, congestion_control=cc, express=bool(express)
+                        )
                     except zenoh.ZError as e:
                         raise TransportError(f"cannot publish on {key}: {e}") from None
         try:
@@ -604,12 +627,17 @@ class ZenohTransport:
 
         def on_sample(sample: Any) -> None:
             if sample.kind == put_kind:
-                _safe_call(callback, str(sample.key_expr), sample.payload.to_bytes(),
-                           what=f"subscriber on {key_expr}")
+                _safe_call(
+                    callback,
+                    str(sample.key_expr),
+                    sample.payload.to_bytes(),
+                    what=f"subscriber on {key_expr}",
+                )
 
         check_key_expr(key_expr)
-        sub = self._zcall(f"subscribe to {key_expr}",
-                          lambda s: s.declare_subscriber(key_expr, on_sample))
+        sub = self._zcall(
+            f"subscribe to {key_expr}", lambda s: s.declare_subscriber(key_expr, on_sample)
+        )
         return self._track(sub, f"subscriber {key_expr}")
 
     def declare_queryable(self, key: str, handler: QueryHandler) -> Handle:
@@ -628,8 +656,9 @@ class ZenohTransport:
                 query.drop()  # finalise now, or the querier waits for its timeout
 
         check_key_expr(key)
-        q = self._zcall(f"declare a queryable on {key}",
-                        lambda s: s.declare_queryable(key, on_query))
+        q = self._zcall(
+            f"declare a queryable on {key}", lambda s: s.declare_queryable(key, on_query)
+        )
         return self._track(q, f"queryable {key}")
 
     def get(self, key: str, timeout_s: float) -> bytes | None:
@@ -647,8 +676,7 @@ class ZenohTransport:
 
     def liveliness_token(self, key: str) -> Handle:
         check_key_expr(key)
-        tok = self._zcall(f"declare a token on {key}",
-                          lambda s: s.liveliness().declare_token(key))
+        tok = self._zcall(f"declare a token on {key}", lambda s: s.liveliness().declare_token(key))
         return self._track(tok, f"token {key}")
 
     def watch_liveliness(self, key_expr: str, on_change: LivelinessCallback) -> Handle:
@@ -657,13 +685,18 @@ class ZenohTransport:
         put_kind = zenoh.SampleKind.PUT
 
         def on_sample(sample: Any) -> None:
-            _safe_call(on_change, str(sample.key_expr), sample.kind == put_kind,
-                       what=f"liveliness watcher {key_expr}")
+            _safe_call(
+                on_change,
+                str(sample.key_expr),
+                sample.kind == put_kind,
+                what=f"liveliness watcher {key_expr}",
+            )
 
         check_key_expr(key_expr)
-        sub = self._zcall(f"watch liveliness on {key_expr}",
-                          lambda s: s.liveliness().declare_subscriber(key_expr, on_sample,
-                                                                      history=True))
+        sub = self._zcall(
+            f"watch liveliness on {key_expr}",
+            lambda s: s.liveliness().declare_subscriber(key_expr, on_sample, history=True),
+        )
         return self._track(sub, f"liveliness watcher {key_expr}")
 
     def close(self) -> None:
@@ -694,8 +727,19 @@ class ZenohTransport:
 
 # ---------------------------------------------------------------- factory
 
-_ZENOH_KEYS = ("mode", "listen", "connect", "user", "password", "dictionary_file", "tls",
-               "connect_deadline_s", "retry_initial_s", "retry_max_s", "config_overrides")
+_ZENOH_KEYS = (
+    "mode",
+    "listen",
+    "connect",
+    "user",
+    "password",
+    "dictionary_file",
+    "tls",
+    "connect_deadline_s",
+    "retry_initial_s",
+    "retry_max_s",
+    "config_overrides",
+)
 _INPROC_KEYS = ("hub",)
 
 

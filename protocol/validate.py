@@ -66,9 +66,16 @@ class EpisodeSpec:
     def of(cls, env_spec: Any, n_factors: int) -> EpisodeSpec:
         """From an env spec object (``ddfg.spec.EnvSpec``: ``episode_limit`` = max_steps)."""
         max_steps = getattr(env_spec, "max_steps", None) or env_spec.episode_limit
-        return cls(int(env_spec.n_agents), int(env_spec.n_actions), int(env_spec.obs_dim),
-                   int(env_spec.state_dim), int(n_factors), env_spec.obs_dtype,
-                   env_spec.state_dtype, int(max_steps))
+        return cls(
+            int(env_spec.n_agents),
+            int(env_spec.n_actions),
+            int(env_spec.obs_dim),
+            int(env_spec.state_dim),
+            int(n_factors),
+            env_spec.obs_dtype,
+            env_spec.state_dtype,
+            int(max_steps),
+        )
 
     def shapes(self, T: int) -> dict[str, tuple[tuple[int, ...], str]]:
         """array name -> (shape, dtype name) of a T-step episode."""
@@ -127,8 +134,9 @@ def validate_episode(ep: Episode, spec: EpisodeSpec, run_id: str | None) -> None
             raise ProtocolError(BAD_SHAPE, f"{name}: {a.shape}, expected {shape}")
     if not isinstance(ep.terminated, bool | np.bool_):
         raise ProtocolError(BAD_TYPE, "terminated is not a bool")
-    if (not isinstance(ep.episode_return, int | float | np.number)
-            or isinstance(ep.episode_return, bool)):
+    if not isinstance(ep.episode_return, int | float | np.number) or isinstance(
+        ep.episode_return, bool
+    ):
         raise ProtocolError(BAD_TYPE, "episode_return is not a number")
     if not math.isfinite(ep.episode_return):
         raise ProtocolError(NON_FINITE, "episode_return")
@@ -168,8 +176,9 @@ class SequenceTracker:
             if prev is not None:
                 inc, last = prev
                 if incarnation < inc:
-                    raise ProtocolError(SEQUENCE, f"actor {actor_id}: stale incarnation "
-                                        f"{incarnation} < {inc}")
+                    raise ProtocolError(
+                        SEQUENCE, f"actor {actor_id}: stale incarnation {incarnation} < {inc}"
+                    )
                 if incarnation == inc:
                     if seq <= last:
                         raise ProtocolError(SEQUENCE, f"actor {actor_id}: seq {seq} <= {last}")
@@ -185,9 +194,12 @@ class SequenceTracker:
             self._last.pop(actor_id, None)
 
 
-def validate_weights(w: Weights,
-                     expected_names_shapes: Mapping[str, Sequence[int]] | None = None,
-                     *, run_id: str | None = None) -> None:
+def validate_weights(
+    w: Weights,
+    expected_names_shapes: Mapping[str, Sequence[int]] | None = None,
+    *,
+    run_id: str | None = None,
+) -> None:
     """Raise ProtocolError unless ``w`` is intact: names and shapes as expected (spec /
     bad_shape, when given), finite float tensors (non_finite), hash matching (bad_array)."""
     _check_header(w, Weights, run_id)
@@ -198,17 +210,20 @@ def validate_weights(w: Weights,
         if v < 0:
             raise ProtocolError(SPEC, f"{name} = {v} < 0")
     if not isinstance(w.tensors, Mapping) or not all(
-            isinstance(t, np.ndarray) for t in w.tensors.values()):
+        isinstance(t, np.ndarray) for t in w.tensors.values()
+    ):
         raise ProtocolError(BAD_TYPE, "tensors must be a dict of arrays")
     if expected_names_shapes is not None:
         want, got = set(expected_names_shapes), set(w.tensors)
         if want != got:
-            raise ProtocolError(SPEC, f"missing {sorted(want - got)}, "
-                                f"unexpected {sorted(got - want)}")
+            raise ProtocolError(
+                SPEC, f"missing {sorted(want - got)}, unexpected {sorted(got - want)}"
+            )
         for name, shape in expected_names_shapes.items():
             if w.tensors[name].shape != tuple(shape):
-                raise ProtocolError(BAD_SHAPE, f"{name}: {w.tensors[name].shape}, "
-                                    f"expected {tuple(shape)}")
+                raise ProtocolError(
+                    BAD_SHAPE, f"{name}: {w.tensors[name].shape}, expected {tuple(shape)}"
+                )
     for name, t in w.tensors.items():
         if t.dtype.kind == "f" and not np.isfinite(t).all():
             raise ProtocolError(NON_FINITE, name)

@@ -20,14 +20,18 @@ def stats(run_dir: Path) -> dict:
     mid = [v for s, v in ev if 50_000 <= s <= 300_000]
     n5 = max(1, round(0.05 * len(ev)))
     ent = [(r["env_steps"], r["graph_entropy"]) for r in rows if "graph_entropy" in r]
-    return {"run": run_dir.name, "steps": ev[-1][0] if ev else 0,
-            "first>10": first[10], "first>30": first[30],
-            "mean250-300k": round(sum(win) / len(win), 1) if win else None,
-            "last5%": round(sum(v for _, v in ev[-n5:]) / n5, 1) if ev else None,
-            "best": max((v for _, v in ev), default=None),
-            # the "never catch" lock-in: evaluations at exactly 0 between 50k and 300k
-            "zero_share_50-300k": round(sum(v == 0 for v in mid) / len(mid), 2) if mid else None,
-            "entropy_last": round(ent[-1][1], 2) if ent else None}
+    return {
+        "run": run_dir.name,
+        "steps": ev[-1][0] if ev else 0,
+        "first>10": first[10],
+        "first>30": first[30],
+        "mean250-300k": round(sum(win) / len(win), 1) if win else None,
+        "last5%": round(sum(v for _, v in ev[-n5:]) / n5, 1) if ev else None,
+        "best": max((v for _, v in ev), default=None),
+        # the "never catch" lock-in: evaluations at exactly 0 between 50k and 300k
+        "zero_share_50-300k": round(sum(v == 0 for v in mid) / len(mid), 2) if mid else None,
+        "entropy_last": round(ent[-1][1], 2) if ent else None,
+    }
 
 
 if __name__ == "__main__":

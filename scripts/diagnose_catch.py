@@ -36,12 +36,16 @@ def by_order(f, b: int, actions: torch.Tensor) -> dict[str, torch.Tensor]:
     sampled factors of each order, scaled as in Q_tot -> {"unary"|"d=K": [J]}."""
     from ddfg.networks import FactorHeads
 
-    out = {"unary": FactorHeads.at(f.unary_cp[b:b + 1].expand(len(actions), -1, -1, -1, -1),
-                                   actions.unsqueeze(-1)).sum(-1) * f.scale[1][b]}
+    out = {
+        "unary": FactorHeads.at(
+            f.unary_cp[b : b + 1].expand(len(actions), -1, -1, -1, -1), actions.unsqueeze(-1)
+        ).sum(-1)
+        * f.scale[1][b]
+    }
     for d, g in f.groups.items():
         agents, valid = g.agents[b], g.valid[b]
         u = actions[:, agents.reshape(-1)].reshape(len(actions), *agents.shape)
-        vals = FactorHeads.at(f.cps[d][b:b + 1].expand(len(actions), -1, -1, -1, -1), u)
+        vals = FactorHeads.at(f.cps[d][b : b + 1].expand(len(actions), -1, -1, -1, -1), u)
         out[f"d={d}"] = (vals * valid).sum(-1) * f.scale[d][b]
     return out
 
@@ -67,8 +71,9 @@ def main() -> None:
     for _t in range(cfg.env.max_steps):
         with torch.no_grad():
             h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-            adj, _ = net.sample_graph(h, torch.as_tensor(st), torch.as_tensor(env.alive()),
-                                      greedy=True)
+            adj, _ = net.sample_graph(
+                h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True
+            )
             f = net.factors(h, adj)
             av = torch.as_tensor(avail, dtype=torch.bool)
             greedy = net.greedy(f, av)
@@ -101,12 +106,16 @@ def main() -> None:
         obs, st, avail, _, term, trunc = env.step(act)
         obs, st, avail = obs.copy(), st.copy(), avail.copy()
         hidden, prev = hidden_new, greedy.clone()
-    out = {"checkpoint": args.checkpoint, "situations": n_sit,
-           "greedy_catches": n_greedy_catch, "q_prefers_joint_catch": int(n_prefer),
-           "a_factor_holds_the_catchers": n_factor,
-           "mean_gap": float(np.mean(gaps)) if gaps else None,
-           "median_gap": float(np.median(gaps)) if gaps else None,
-           "mean_gap_by_order": {d: float(np.mean(v)) for d, v in sorted(parts.items())}}
+    out = {
+        "checkpoint": args.checkpoint,
+        "situations": n_sit,
+        "greedy_catches": n_greedy_catch,
+        "q_prefers_joint_catch": int(n_prefer),
+        "a_factor_holds_the_catchers": n_factor,
+        "mean_gap": float(np.mean(gaps)) if gaps else None,
+        "median_gap": float(np.median(gaps)) if gaps else None,
+        "mean_gap_by_order": {d: float(np.mean(v)) for d, v in sorted(parts.items())},
+    }
     print(json.dumps(out))
 
 

@@ -36,9 +36,17 @@ BEGIN, END = "<!-- env-runs:begin -->", "<!-- env-runs:end -->"
 
 def one(name: str, steps: int, tmp: Path) -> dict:
     run_dir = tmp / name
-    cfg = C.load_config(None, [f"env.name={name}", "run.mode=local", "run.progress=false",
-                               f"run.total_env_steps={steps}", f"run.dir={run_dir}",
-                               "metrics.port=0"])
+    cfg = C.load_config(
+        None,
+        [
+            f"env.name={name}",
+            "run.mode=local",
+            "run.progress=false",
+            f"run.total_env_steps={steps}",
+            f"run.dir={run_dir}",
+            "metrics.port=0",
+        ],
+    )
     t = time.perf_counter()
     train_local(cfg)
     wall = time.perf_counter() - t
@@ -46,21 +54,32 @@ def one(name: str, steps: int, tmp: Path) -> dict:
     evals = [r for r in rows if "test_return_mean" in r]
     shutil.copy(run_dir / "metrics.jsonl", DOCS / f"env_{name}_20k_metrics.jsonl")
     plot_runs([run_dir], DOCS / f"env_{name}_20k.png")
-    return {"env": name, "steps": rows[-1]["env_steps"], "wall_s": round(wall, 1),
-            "first": evals[0]["test_return_mean"], "last": evals[-1]["test_return_mean"],
-            "best": max(r["test_return_mean"] for r in evals), "n_agents": cfg.env.n_agents,
-            "max_steps": cfg.env.max_steps, "n_factors": cfg.n_factors(cfg.env.n_agents)}
+    return {
+        "env": name,
+        "steps": rows[-1]["env_steps"],
+        "wall_s": round(wall, 1),
+        "first": evals[0]["test_return_mean"],
+        "last": evals[-1]["test_return_mean"],
+        "best": max(r["test_return_mean"] for r in evals),
+        "n_agents": cfg.env.n_agents,
+        "max_steps": cfg.env.max_steps,
+        "n_factors": cfg.n_factors(cfg.env.n_agents),
+    }
 
 
 def write(rows: list[dict]) -> None:
-    lines = ["| env | N | episode limit | M | env steps | wall s | env steps/s | test return "
-             "first -> last (best) | curve |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| env | N | episode limit | M | env steps | wall s | env steps/s | test return "
+        "first -> last (best) | curve |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lines.append(
             f"| `{r['env']}` | {r['n_agents']} | {r['max_steps']} | {r['n_factors']} | "
             f"{r['steps']:,} | {r['wall_s']:.0f} | {r['steps'] / r['wall_s']:.0f} | "
             f"{r['first']:.2f} -> {r['last']:.2f} ({r['best']:.2f}) | "
-            f"[png](env_{r['env']}_20k.png) |")
+            f"[png](env_{r['env']}_20k.png) |"
+        )
     replace_section(DOC, BEGIN, END, "\n".join(lines), title="# Learning results")
 
 

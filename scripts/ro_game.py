@@ -30,15 +30,26 @@ from ddfg.algos import known  # noqa: E402
 from ddfg.runner import greedy_first_actions, train_local  # noqa: E402
 
 COMMON = [
-    "run.mode=local", "env.name=matrix", "run.total_env_steps=2000", "run.envs_per_actor=16",
-    "eval.every_env_steps=1000", "eval.episodes=4", "replay.q_episodes=500",
-    "run.progress=false", "algo.epsilon_anneal_steps=1500", "metrics.port=0",
+    "run.mode=local",
+    "env.name=matrix",
+    "run.total_env_steps=2000",
+    "run.envs_per_actor=16",
+    "eval.every_env_steps=1000",
+    "eval.episodes=4",
+    "replay.q_episodes=500",
+    "run.progress=false",
+    "algo.epsilon_anneal_steps=1500",
+    "metrics.port=0",
 ]
 # DDFG's own settings in the test (the other families do not read them)
 VARIANTS = {
     "ddfg": ["algo.n_factors=2", "eval.graph=mode"],
-    "ddfg (random graph)": ["algo.name=ddfg", "algo.graph_policy=random", "algo.n_factors=2",
-                            "eval.graph=mode"],
+    "ddfg (random graph)": [
+        "algo.name=ddfg",
+        "algo.graph_policy=random",
+        "algo.n_factors=2",
+        "eval.graph=mode",
+    ],
 }
 DOC = ROOT / "docs" / "baselines.md"
 BEGIN, END = "<!-- ro-table:begin -->", "<!-- ro-table:end -->"
@@ -55,17 +66,25 @@ def one(name: str, seed: int, tmp: Path) -> dict:
     t = time.perf_counter()
     res = train_local(cfg)
     u = greedy_joint_action(run_dir)
-    return {"algo": name, "seed": seed, "found": u == (0, 0, 0), "joint": u,
-            "test_return": float(res["test_return_mean"]),
-            "wall_s": round(time.perf_counter() - t, 1)}
+    return {
+        "algo": name,
+        "seed": seed,
+        "found": u == (0, 0, 0),
+        "joint": u,
+        "test_return": float(res["test_return_mean"]),
+        "wall_s": round(time.perf_counter() - t, 1),
+    }
 
 
 def table(rows: list[dict]) -> str:
     by: dict[str, list[dict]] = {}
     for r in rows:
         by.setdefault(r["algo"], []).append(r)
-    out = ["| algorithm | optimum (0,0,0) found | greedy joint actions | mean test return |"
-           " wall s per run |", "|---|---|---|---|---|"]
+    out = [
+        "| algorithm | optimum (0,0,0) found | greedy joint actions | mean test return |"
+        " wall s per run |",
+        "|---|---|---|---|---|",
+    ]
     for name, rs in by.items():
         found = sum(r["found"] for r in rs)
         joints = ", ".join("".join(map(str, r["joint"])) for r in rs)
@@ -86,8 +105,7 @@ def main() -> None:
     p.add_argument("--no-write", action="store_true")
     p.add_argument("--json", help="also write the rows here")
     args = p.parse_args()
-    names = args.algos or [n if n != "ddfg" else "ddfg" for n in known()] + [
-        "ddfg (random graph)"]
+    names = args.algos or [n if n != "ddfg" else "ddfg" for n in known()] + ["ddfg (random graph)"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="ddfg-ro-") as tmp:
         for name in names:

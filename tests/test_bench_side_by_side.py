@@ -20,8 +20,10 @@ def test_ratio_direction_follows_the_unit():
 
 def test_join_takes_medians_per_tree_and_keeps_common_figures_only():
     rec = lambda n, v, u="ms": {"name": n, "value": v, "unit": u}  # noqa: E731
-    rounds = {"base": [[rec("a", 10), rec("old_only", 1)], [rec("a", 30)], [rec("a", 20)]],
-              "new": [[rec("a", 5), rec("b", 1)], [rec("a", 4)], [rec("a", 6)]]}
+    rounds = {
+        "base": [[rec("a", 10), rec("old_only", 1)], [rec("a", 30)], [rec("a", 20)]],
+        "new": [[rec("a", 5), rec("b", 1)], [rec("a", 4)], [rec("a", 6)]],
+    }
     rows = sbs.join(rounds)
     assert [r["name"] for r in rows] == ["a"]
     assert rows[0]["base"] == 20 and rows[0]["new"] == 5 and rows[0]["better"] == 4.0
@@ -47,18 +49,21 @@ def _commit(repo, value: float, msg: str) -> str:
     """A repository whose bench.run_all --child writes one figure, ``value`` ms."""
     (repo / "bench").mkdir(exist_ok=True)
     (repo / "bench" / "__init__.py").write_text("")
-    (repo / "bench" / "run_all.py").write_text(textwrap.dedent(f"""
+    (repo / "bench" / "run_all.py").write_text(
+        textwrap.dedent(f"""
         import json, sys
         args = sys.argv[1:]
         out = args[args.index("--out") + 1]
         with open(out, "w") as f:
             f.write(json.dumps({{"name": "tiny/step_ms", "value": {value}, "unit": "ms"}}))
-    """))
+    """)
+    )
     git = ["git", "-C", str(repo), "-c", "user.email=t@t", "-c", "user.name=t"]
     subprocess.run([*git, "add", "-A"], check=True)
     subprocess.run([*git, "commit", "-qm", msg], check=True)
-    return subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    return subprocess.run(
+        [*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
 
 
 def test_a_side_by_side_run_measures_both_trees(tmp_path, monkeypatch):
@@ -71,8 +76,9 @@ def test_a_side_by_side_run_measures_both_trees(tmp_path, monkeypatch):
     res = sbs.run(["tiny"], base[:8], 2, {}, 60.0, log=lambda m: None, root=repo)
     assert res["modules"]["tiny"]["errors"] == []
     rows = res["modules"]["tiny"]["rows"]
-    assert rows == [{"name": "tiny/step_ms", "unit": "ms", "base": 40.0, "new": 10.0,
-                     "better": 4.0}]
+    assert rows == [
+        {"name": "tiny/step_ms", "unit": "ms", "base": 40.0, "new": 10.0, "better": 4.0}
+    ]
     assert (tmp_path / f"ddfg-bench-{base[:12]}" / "bench" / "run_all.py").is_file()
     text = sbs.render(res, {"cpu": "test", "cores": "2"})
     assert "| `tiny/step_ms` | 40.0 | 10.0 | ms | 4.00 |" in text

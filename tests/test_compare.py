@@ -21,17 +21,21 @@ def _paper_csv(path, rows):
 
 def _run(path, points):
     path.mkdir(parents=True)
-    (path / "metrics.jsonl").write_text("".join(
-        json.dumps({"env_steps": s, "wall_time": 1.0, "test_return_mean": v}) + "\n"
-        for s, v in points))
+    (path / "metrics.jsonl").write_text(
+        "".join(
+            json.dumps({"env_steps": s, "wall_time": 1.0, "test_return_mean": v}) + "\n"
+            for s, v in points
+        )
+    )
 
 
 def test_statistic_plateau_exits_and_copies_counted_once(tmp_path):
     curve = [(1000 * k, float(k)) for k in range(1, 41)]  # 1..40
     assert last_share_mean(curve) == pytest.approx((39 + 40) / 2)  # 5% of 40 = 2 points
     assert first_above(curve, 10) == 11_000 and first_above(curve, 99) is None
-    rows = [("Predator_prey", "p=-1_r=0", "ddfg", seed, s, v)
-            for seed in (1, 2) for s, v in curve]  # seed 2: a copy of seed 1
+    rows = [
+        ("Predator_prey", "p=-1_r=0", "ddfg", seed, s, v) for seed in (1, 2) for s, v in curve
+    ]  # seed 2: a copy of seed 1
     rows += [("Predator_prey", "p=-1_r=0", "ddfg", 3, s, 0.0) for s, _ in curve]
     rows += [("Predator_prey", "p=-1_r=0", "vdn", 1, s, 0.0) for s, _ in curve]
     csv = tmp_path / "c.csv.gz"
@@ -45,16 +49,34 @@ def test_statistic_plateau_exits_and_copies_counted_once(tmp_path):
 
 def test_compare_cli_prints_both_tables_and_writes_the_figure(tmp_path, capsys):
     csv = tmp_path / "c.csv.gz"
-    _paper_csv(csv, [("Predator_prey", "p=0_r=0", "ddfg", 1, 2000 * k, 3.0 * k)
-                     for k in range(1, 21)])
+    _paper_csv(
+        csv, [("Predator_prey", "p=0_r=0", "ddfg", 1, 2000 * k, 3.0 * k) for k in range(1, 21)]
+    )
     _run(tmp_path / "a", [(2000 * k, 2.0 * k) for k in range(1, 21)])
     _run(tmp_path / "b", [(2000 * k, 0.0) for k in range(1, 21)])
     out = tmp_path / "cmp.png"
-    assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--paper", "p=0_r=0",
-                 "--curves", str(csv), "--out", str(out), "--max-steps", "30000"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                str(tmp_path / "a"),
+                str(tmp_path / "b"),
+                "--paper",
+                "p=0_r=0",
+                "--curves",
+                str(csv),
+                "--out",
+                str(out),
+                "--max-steps",
+                "30000",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
-    paper, ours = [x for x in text.splitlines() if x.startswith("| paper") or
-                   x.startswith("| ours")]
+    paper, ours = [
+        x for x in text.splitlines() if x.startswith("| paper") or x.startswith("| ours")
+    ]
     assert "| 1 | 30k | 45.0 ± 0.0 |" in paper, paper  # clipped at 30k: last point 15 * 3
     assert "| 2 | 30k | 15.0 ± 15.0 | 30.0, 0.0 |" in ours, ours
     assert "| 12k, never |" in ours  # first > 10: a passes at 12k, b never

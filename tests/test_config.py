@@ -127,15 +127,18 @@ def test_section_must_be_mapping():
         from_dict({"run": 3})
 
 
-@pytest.mark.parametrize("item,key", [
-    ("run.seed=abc", "run.seed"),
-    ("run.seed=1.5", "run.seed"),
-    ("run.seed=true", "run.seed"),
-    ("run.progress=3", "run.progress"),
-    ("algo.gamma=high", "algo.gamma"),
-    ("env.name=null", "env.name"),
-    ("env.kwargs=[1, 2]", "env.kwargs"),
-])
+@pytest.mark.parametrize(
+    "item,key",
+    [
+        ("run.seed=abc", "run.seed"),
+        ("run.seed=1.5", "run.seed"),
+        ("run.seed=true", "run.seed"),
+        ("run.progress=3", "run.progress"),
+        ("algo.gamma=high", "algo.gamma"),
+        ("env.name=null", "env.name"),
+        ("env.kwargs=[1, 2]", "env.kwargs"),
+    ],
+)
 def test_wrong_types_name_the_key(item, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_config(overrides=[item])
@@ -157,22 +160,25 @@ def test_scientific_notation_in_file(tmp_path):
     assert cfg.algo.lr_q == 1e-3 and cfg.run.total_env_steps == 2_000_000
 
 
-@pytest.mark.parametrize("item,key", [
-    ("env.penalty=1", "env.penalty"),
-    ("env.time_penalty=0.5", "env.time_penalty"),
-    ("algo.max_order=5", "algo.max_order"),
-    ("algo.max_order=0", "algo.max_order"),
-    ("env.n_prey=200", "env.n_prey"),
-    ("run.num_actors=0", "run.num_actors"),
-    ("eval.graph=foo", "eval.graph"),
-    ("run.mode=cluster", "run.mode"),
-    ("algo.qtot_scaling=max", "algo.qtot_scaling"),
-    ("algo.gamma=0", "algo.gamma"),
-    ("algo.lr_q=0", "algo.lr_q"),
-    ("algo.maxplus_damping=1.0", "algo.maxplus_damping"),
-    ("replay.q_episodes=4", "replay.q_episodes"),
-    ("env.capture_neighbourhood=6", "env.capture_neighbourhood"),
-])
+@pytest.mark.parametrize(
+    "item,key",
+    [
+        ("env.penalty=1", "env.penalty"),
+        ("env.time_penalty=0.5", "env.time_penalty"),
+        ("algo.max_order=5", "algo.max_order"),
+        ("algo.max_order=0", "algo.max_order"),
+        ("env.n_prey=200", "env.n_prey"),
+        ("run.num_actors=0", "run.num_actors"),
+        ("eval.graph=foo", "eval.graph"),
+        ("run.mode=cluster", "run.mode"),
+        ("algo.qtot_scaling=max", "algo.qtot_scaling"),
+        ("algo.gamma=0", "algo.gamma"),
+        ("algo.lr_q=0", "algo.lr_q"),
+        ("algo.maxplus_damping=1.0", "algo.maxplus_damping"),
+        ("replay.q_episodes=4", "replay.q_episodes"),
+        ("env.capture_neighbourhood=6", "env.capture_neighbourhood"),
+    ],
+)
 def test_invalid_values_name_the_key(item, key):
     with pytest.raises(ConfigError) as ei:
         load_config(overrides=[item])
@@ -190,10 +196,17 @@ def test_more_entities_than_cells_message():
 
 
 def test_parse_overrides_nested_yaml_values():
-    out = parse_overrides([
-        "env.kwargs={a: 1, b: [x, 2]}", "run.seed=4", "run.id=", "transport.connect=null",
-        "algo.name=ddfg", "run.progress=false", "run.dir=a=b",
-    ])
+    out = parse_overrides(
+        [
+            "env.kwargs={a: 1, b: [x, 2]}",
+            "run.seed=4",
+            "run.id=",
+            "transport.connect=null",
+            "algo.name=ddfg",
+            "run.progress=false",
+            "run.dir=a=b",
+        ]
+    )
     assert out == {
         "env": {"kwargs": {"a": 1, "b": ["x", 2]}},
         "run": {"seed": 4, "id": None, "progress": False, "dir": "a=b"},
@@ -250,8 +263,19 @@ def test_an_unknown_algorithm_lists_the_known_ones():
     # every registered family is named
     with pytest.raises(ConfigError, match=r"algo\.name='nope'.*known: ") as e:
         load_config(None, ["algo.name=nope"])
-    for name in ("ddfg", "vdn", "qmix", "cw_qmix", "ow_qmix", "qtran", "qplex", "dcg",
-                 "sopcg", "casec", "maddpg"):
+    for name in (
+        "ddfg",
+        "vdn",
+        "qmix",
+        "cw_qmix",
+        "ow_qmix",
+        "qtran",
+        "qplex",
+        "dcg",
+        "sopcg",
+        "casec",
+        "maddpg",
+    ):
         assert name in str(e.value)
 
 
@@ -261,8 +285,19 @@ def test_every_registered_algorithm_has_its_yaml_and_builds():
     from ddfg.runner import env_spec
 
     names = known()
-    assert {"ddfg", "vdn", "qmix", "cw_qmix", "ow_qmix", "qtran", "qplex", "dcg", "sopcg",
-            "casec", "maddpg"} <= set(names)
+    assert {
+        "ddfg",
+        "vdn",
+        "qmix",
+        "cw_qmix",
+        "ow_qmix",
+        "qtran",
+        "qplex",
+        "dcg",
+        "sopcg",
+        "casec",
+        "maddpg",
+    } <= set(names)
     small = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2"]
     for name in names:
         assert (CONFIG_DIR / "algos" / f"{name}.yaml").exists(), name

@@ -76,9 +76,13 @@ def test_forest_dp_equals_brute_force_on_random_trees_and_forests():
         unary = rng.normal(size=(B, N, A)).astype(np.float32)
         tables = rng.normal(size=(B, edges.shape[1], A, A)).astype(np.float32)
         avail = np.stack([random_avail(rng, N, A) for _ in range(B)])
-        actions, value = forest_dp(torch.from_numpy(unary), torch.from_numpy(edges),
-                                   torch.from_numpy(tables), torch.from_numpy(valid),
-                                   torch.from_numpy(avail))
+        actions, value = forest_dp(
+            torch.from_numpy(unary),
+            torch.from_numpy(edges),
+            torch.from_numpy(tables),
+            torch.from_numpy(valid),
+            torch.from_numpy(avail),
+        )
         for b in range(B):
             best, joint, vals = brute_force(unary[b], edges[b], tables[b], valid[b], avail[b])
             u = actions[b].numpy()
@@ -97,8 +101,13 @@ def test_forest_dp_without_avail_and_in_float64():
     unary = torch.from_numpy(rng.normal(size=(1, N, A)))
     tables = torch.from_numpy(rng.normal(size=(1, N - 1, A, A)))
     actions, value = forest_dp(unary, edges, tables)
-    best, _, _ = brute_force(unary[0].numpy(), edges[0].numpy(), tables[0].numpy(),
-                             [True] * (N - 1), np.ones((N, A), dtype=bool))
+    best, _, _ = brute_force(
+        unary[0].numpy(),
+        edges[0].numpy(),
+        tables[0].numpy(),
+        [True] * (N - 1),
+        np.ones((N, A), dtype=bool),
+    )
     assert value.dtype == torch.float64 and float(value[0]) == pytest.approx(best, abs=1e-9)
 
 
@@ -107,8 +116,7 @@ def test_forest_dp_rejects_a_cycle():
     with pytest.raises(ValueError, match="cycle"):
         forest_dp(torch.zeros(1, 3, 2), edges, torch.zeros(1, 3, 2, 2))
     with pytest.raises(ValueError, match="cycle"):  # the same edge twice
-        forest_dp(torch.zeros(1, 3, 2), torch.tensor([[[0, 1], [1, 0]]]),
-                  torch.zeros(1, 2, 2, 2))
+        forest_dp(torch.zeros(1, 3, 2), torch.tensor([[[0, 1], [1, 0]]]), torch.zeros(1, 2, 2, 2))
 
 
 def _is_spanning_tree(edges, N) -> bool:
@@ -137,7 +145,7 @@ def _spanning_trees(N):
 def test_max_spanning_tree_is_a_tree_of_maximum_weight():
     rng = np.random.default_rng(2)
     trees = {N: list(_spanning_trees(N)) for N in range(2, 7)}
-    assert len(trees[5]) == 5 ** 3 and len(trees[6]) == 6 ** 4  # Cayley
+    assert len(trees[5]) == 5**3 and len(trees[6]) == 6**4  # Cayley
     for _ in range(40):
         N, B = int(rng.integers(2, 7)), 3
         w = rng.normal(size=(B, N, N))
@@ -164,8 +172,9 @@ def test_greedy_matching_takes_the_heaviest_free_pair_each_time():
         for b in range(4):
             free, want = set(range(N)), []
             for _ in range(N // 2):
-                i, j = max(((i, j) for i in free for j in free if i < j),
-                           key=lambda p: w[b, p[0], p[1]])
+                i, j = max(
+                    ((i, j) for i in free for j in free if i < j), key=lambda p: w[b, p[0], p[1]]
+                )
                 want.append((i, j))
                 free -= {i, j}
             assert [tuple(e) for e in edges[b]] == want
@@ -192,9 +201,11 @@ def test_payoff_variance_and_top_edges_against_numpy():
     avail = np.stack([random_avail(rng, N, A, 0.6) for _ in range(B)])
     pairs = pair_index(N).numpy()
     zeta = edge_variance(torch.from_numpy(tables), torch.from_numpy(avail)).numpy()
-    var_b, var_a = payoff_variance(torch.from_numpy(tables),
-                                   torch.from_numpy(avail[:, pairs[:, 0]]),
-                                   torch.from_numpy(avail[:, pairs[:, 1]]))
+    var_b, var_a = payoff_variance(
+        torch.from_numpy(tables),
+        torch.from_numpy(avail[:, pairs[:, 0]]),
+        torch.from_numpy(avail[:, pairs[:, 1]]),
+    )
     for b in range(B):
         for p, (i, j) in enumerate(pairs):
             t = tables[b, p][np.ix_(avail[b, i], avail[b, j])]

@@ -83,8 +83,9 @@ def test_the_default_path_installs_what_pyproject_pins():
     run = next(rest for word, rest in _instructions(text) if word == "RUN" and "DEPS" in rest)
     snippet = re.search(r'python -c "(.+?)" >/tmp/requirements.txt', run, re.S).group(1)
     code = snippet.replace("/src/pyproject.toml", str(ROOT / "pyproject.toml"))
-    printed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True).stdout.split()
+    printed = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
     deps = _pyproject()["project"]["dependencies"]
     assert printed == [d.replace(" ", "") for d in deps] + ["setuptools>=64"]
     torch = [d for d in deps if d.startswith("torch")]
@@ -134,8 +135,9 @@ def test_the_offline_path_is_kept():
     args = _arg_defaults(_instructions(DOCKERFILE.read_text()))
     stand_in = args["WHEELHOUSE"]
     assert (ROOT / stand_in).is_dir() and stand_in not in ignored
-    tracked = subprocess.run(["git", "ls-files", stand_in], cwd=ROOT, capture_output=True,
-                             text=True).stdout
+    tracked = subprocess.run(
+        ["git", "ls-files", stand_in], cwd=ROOT, capture_output=True, text=True
+    ).stdout
     if (ROOT / ".git").exists():
         assert tracked.strip(), f"{stand_in} must be committed (a fresh clone builds with it)"
 

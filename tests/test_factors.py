@@ -72,8 +72,9 @@ def brute_factor(heads, hg, agents, ug) -> float:
 
 def columns(adj_g: torch.Tensor) -> list[tuple[int, ...]]:
     """Agent set (ascending) of every column of one graph's adjacency [N, M]."""
-    return [tuple(int(i) for i in torch.nonzero(adj_g[:, j]).flatten())
-            for j in range(adj_g.shape[1])]
+    return [
+        tuple(int(i) for i in torch.nonzero(adj_g[:, j]).flatten()) for j in range(adj_g.shape[1])
+    ]
 
 
 def brute_value(heads, h, adj, actions, scaling: str) -> list[float]:
@@ -88,7 +89,8 @@ def brute_value(heads, h, adj, actions, scaling: str) -> list[float]:
         for agents in columns(adj[g]):
             if agents:
                 by_order.setdefault(len(agents), []).append(
-                    brute_factor(heads, h[g], agents, actions[g]))
+                    brute_factor(heads, h[g], agents, actions[g])
+                )
         if scaling == "mean":
             out.append(sum(sum(v) / len(v) for v in by_order.values()))
         else:
@@ -117,8 +119,7 @@ def test_dense_equals_cp_sum_by_loops(k, K):
     assert dense.shape == (2, 4) + (A,) * k
     for b, f in itertools.product(range(2), range(4)):
         for u in itertools.product(range(A), repeat=k):
-            want = sum(np.prod([float(cp[b, f, d, r, u[d]]) for d in range(k)])
-                       for r in range(K))
+            want = sum(np.prod([float(cp[b, f, d, r, u[d]]) for d in range(k)]) for r in range(K))
             assert float(dense[(b, f) + u]) == pytest.approx(want, abs=1e-12)
 
 
@@ -257,8 +258,7 @@ def test_merge_duplicates_keeps_joint_value(seed):
     sets = [tuple(sorted(rng.choice(N, size=d, replace=False))) for _ in range(3)]
     agents = torch.tensor([[sets[int(rng.integers(0, 3))] for _ in range(F)] for _ in range(G)])
     valid = torch.from_numpy(rng.random((G, F)) < 0.8)
-    tables = torch.randn(G, F, *([A] * d), dtype=DT,
-                         generator=torch.Generator().manual_seed(seed))
+    tables = torch.randn(G, F, *([A] * d), dtype=DT, generator=torch.Generator().manual_seed(seed))
     tables = tables * valid.view(G, F, *([1] * d))  # padding rows hold zero tables
     unary = torch.randn(G, N, A, dtype=DT)
     merged = merge_duplicates(agents, valid, tables)

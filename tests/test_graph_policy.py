@@ -104,9 +104,9 @@ def test_sampled_sets_match_set_log_prob(dmax, seed):
     assert adj.dtype == torch.bool and adj.shape == (1, 5, n_samples)
     orders = factor_orders(adj)
     assert int(orders.min()) >= 1 and int(orders.max()) <= dmax
-    logp = set_log_prob(
-        column_probs(PROBS_5, len(sets)), sets_to_adjacency(sets, 5), dmax
-    )[0].numpy()
+    logp = set_log_prob(column_probs(PROBS_5, len(sets)), sets_to_adjacency(sets, 5), dmax)[
+        0
+    ].numpy()
     expected = np.exp(logp) * n_samples
     assert expected.sum() == pytest.approx(n_samples, rel=1e-9)
     assert pooled_chisquare(counts, expected).pvalue > 1e-3
@@ -293,8 +293,10 @@ def test_group_factors_round_trip_and_counts():
         assert (agents.diff(dim=-1) > 0).all()
         pad = ~valid
         assert (agents[pad] == torch.arange(d)).all() and (factor_index[pad] == 0).all()
-        assert torch.equal(adj[torch.arange(16)[:, None, None], agents, factor_index[..., None]]
-                           [valid], torch.ones(int(valid.sum()), d, dtype=torch.bool))
+        assert torch.equal(
+            adj[torch.arange(16)[:, None, None], agents, factor_index[..., None]][valid],
+            torch.ones(int(valid.sum()), d, dtype=torch.bool),
+        )
     assert torch.equal(adjacency_from_groups(groups, 9, 25), adj)
 
 
@@ -407,8 +409,9 @@ def test_top_agents_break_uniform_ties_at_random():
     probs = torch.full((50, 9, 25), 1 / 9)
     adj = top_agents(probs, 3, generator=torch.Generator().manual_seed(0))
     assert (adj.sum(1) == 3).all()
-    sets = {tuple(adj[b, :, j].nonzero().squeeze(-1).tolist())
-            for b in range(50) for j in range(25)}
+    sets = {
+        tuple(adj[b, :, j].nonzero().squeeze(-1).tolist()) for b in range(50) for j in range(25)
+    }
     assert len(sets) > 70  # of C(9, 3) = 84
     share = adj.float().mean((0, 2))
     assert (share - 1 / 3).abs().max() < 0.05

@@ -17,8 +17,9 @@ def _pair_graph(avail=None):
     f0, f1 = torch.tensor([0.1, -3.0]), torch.tensor([0.1, -3.0])
     table = (f0[:, None] * f1[None, :])[None, None]  # [1, 1, 2, 2]
     avail = torch.tensor([[[True, True], [True, False]]]) if avail is None else avail
-    return FactorGraph(unary=unary, agents={2: torch.tensor([[[0, 1]]])}, tables={2: table},
-                       avail=avail)
+    return FactorGraph(
+        unary=unary, agents={2: torch.tensor([[[0, 1]]])}, tables={2: table}, avail=avail
+    )
 
 
 def test_first_messages_maximise_over_unavailable_partner_actions():
@@ -41,16 +42,19 @@ def test_actions_are_available_and_value_is_their_joint_value():
     avail[..., 0] = True
     agents = torch.stack([torch.randperm(N)[:3] for _ in range(B * 6)]).view(B, 6, 3)
     tables = torch.randn(B, 6, A, A, A)
-    g = FactorGraph(unary=unary, agents={3: agents.sort(-1).values}, tables={3: tables},
-                    avail=avail)
+    g = FactorGraph(
+        unary=unary, agents={3: agents.sort(-1).values}, tables={3: tables}, avail=avail
+    )
     actions, value = max_plus_paper_code(g, iterations=4)
     assert avail.gather(2, actions.unsqueeze(-1)).all()
     torch.testing.assert_close(value, evaluate(g, actions))
     # never better than the optimum (brute force over the available joint actions)
     for b in range(3):
-        best = max(evaluate(g, torch.tensor([u] * B))[b].item()
-                   for u in itertools.product(range(A), repeat=N)
-                   if all(avail[b, i, u[i]] for i in range(N)))
+        best = max(
+            evaluate(g, torch.tensor([u] * B))[b].item()
+            for u in itertools.product(range(A), repeat=N)
+            if all(avail[b, i, u[i]] for i in range(N))
+        )
         assert value[b].item() <= best + 1e-4
 
 
@@ -60,8 +64,16 @@ def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
     from ddfg.graph_policy import sample_factor_graph
     from ddfg.runner import env_spec
 
-    cfg = C.load_config(None, ["env.grid_size=5", "env.n_agents=6", "env.n_prey=2",
-                               "algo.maxplus_variant=paper_code_acting", "algo.cp_root=false"])
+    cfg = C.load_config(
+        None,
+        [
+            "env.grid_size=5",
+            "env.n_agents=6",
+            "env.n_prey=2",
+            "algo.maxplus_variant=paper_code_acting",
+            "algo.cp_root=false",
+        ],
+    )
     spec = env_spec(cfg)
     torch.manual_seed(0)
     net = DDFGPolicy(cfg, spec)

@@ -30,8 +30,9 @@ def run_steps(rnn: AgentRNN, obs, prev):
     return torch.stack(outs, 1), h
 
 
-@pytest.mark.parametrize("agent_id,last_action", [(True, True), (False, True), (True, False),
-                                                  (False, False)])
+@pytest.mark.parametrize(
+    "agent_id,last_action", [(True, True), (False, True), (True, False), (False, False)]
+)
 @pytest.mark.parametrize("obs_dtype", [torch.float32, torch.uint8])
 def test_forward_equals_repeated_step(agent_id, last_action, obs_dtype):
     torch.manual_seed(0)
@@ -63,7 +64,7 @@ def test_inputs_one_hots():
     x = rnn.inputs(obs, prev)
     assert x.shape == (2, N, O + A + N)
     assert torch.equal(x[..., :O], obs)
-    onehot, ident = x[..., O:O + A], x[..., O + A:]
+    onehot, ident = x[..., O : O + A], x[..., O + A :]
     for b in range(2):
         for i in range(N):
             want = torch.zeros(A)
@@ -82,8 +83,8 @@ def test_inputs_without_extras_and_with_time_axis():
     prev = torch.full((2, 3, N), -1, dtype=torch.long)
     y = full.inputs(obs.float(), prev)
     assert y.shape == (2, 3, N, O + A + N)
-    assert not y[..., O:O + A].any()  # no previous action: all-zero one-hot
-    assert torch.equal(y[..., O + A:], torch.eye(N).expand(2, 3, N, N))
+    assert not y[..., O : O + A].any()  # no previous action: all-zero one-hot
+    assert torch.equal(y[..., O + A :], torch.eye(N).expand(2, 3, N, N))
 
 
 def test_agents_and_batch_entries_do_not_leak():

@@ -37,10 +37,12 @@ def test_a_terminal_gets_one_redrawn_bar():
 
 
 def test_summary_reads_final_and_best_returns(tmp_path):
-    rows = [{"env_steps": 0, "wall_time": 1.0, "test_return_mean": -4.0},
-            {"env_steps": 2000, "wall_time": 30.0, "test_return_mean": 12.5},
-            {"env_steps": 4000, "wall_time": 3725.0, "test_return_mean": 7.0},
-            {"env_steps": 4100, "wall_time": 3726.0, "final": True}]
+    rows = [
+        {"env_steps": 0, "wall_time": 1.0, "test_return_mean": -4.0},
+        {"env_steps": 2000, "wall_time": 30.0, "test_return_mean": 12.5},
+        {"env_steps": 4000, "wall_time": 3725.0, "test_return_mean": 7.0},
+        {"env_steps": 4100, "wall_time": 3726.0, "final": True},
+    ]
     (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     text = run_summary(tmp_path)
     assert f"run {tmp_path}: 4,100 env steps in 1:02:06" in text, text

@@ -10,13 +10,20 @@ import pytest
 
 from learner.metrics import read_jsonl
 
-SMALL = ["run.mode=local", "run.progress=false", "run.envs_per_actor=8", "metrics.port=0",
-         "eval.episodes=4", "checkpoint.every_s=5"]
+SMALL = [
+    "run.mode=local",
+    "run.progress=false",
+    "run.envs_per_actor=8",
+    "metrics.port=0",
+    "eval.episodes=4",
+    "checkpoint.every_s=5",
+]
 
 
 def ddfg(*args, check=True) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, "-m", "ddfg.cli", *args], capture_output=True,
-                       text=True, timeout=600)
+    p = subprocess.run(
+        [sys.executable, "-m", "ddfg.cli", *args], capture_output=True, text=True, timeout=600
+    )
     if check and p.returncode != 0:
         raise AssertionError(f"ddfg {' '.join(args)} failed:\n{p.stdout}\n{p.stderr}")
     return p
@@ -43,7 +50,7 @@ def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path):
     # --resume continues the counters with a longer budget
     ddfg("train", "--resume", f"run.dir={run}", "run.total_env_steps=9000", "run.progress=false")
     more = read_jsonl(run / "metrics.jsonl")
-    resumed = more[len(lines):]
+    resumed = more[len(lines) :]
     assert resumed and resumed[0]["env_steps"] >= end["env_steps"]
     assert resumed[0]["updates"] >= end["updates"]
     assert resumed[-1]["env_steps"] >= 9000
@@ -64,12 +71,15 @@ def test_corrupt_checkpoint_is_named(tmp_path):
     assert p.returncode != 0 and str(bad) in p.stderr and "corrupt" in p.stderr
 
 
-@pytest.mark.parametrize("override,named", [
-    ("algo.lr_qq=1", "algo.lr_qq"),
-    ("env.penalty=1", "env.penalty"),
-    ("algo.max_order=5", "algo.max_order"),
-    ("env.n_prey=200", "more entities"),
-])
+@pytest.mark.parametrize(
+    "override,named",
+    [
+        ("algo.lr_qq=1", "algo.lr_qq"),
+        ("env.penalty=1", "env.penalty"),
+        ("algo.max_order=5", "algo.max_order"),
+        ("env.n_prey=200", "more entities"),
+    ],
+)
 def test_bad_config_is_named(tmp_path, override, named):
     p = ddfg("train", *SMALL, f"run.dir={tmp_path / 'r'}", override, check=False)
     assert p.returncode == 2 and named in p.stderr

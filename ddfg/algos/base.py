@@ -22,8 +22,9 @@ class ActOut:
     logp: Tensor  # [B, M], log-probability of each sampled factor's agent set
 
 
-def epsilon_greedy(greedy: Tensor, avail: Tensor, epsilon: float,
-                   generator: torch.Generator | None = None) -> Tensor:
+def epsilon_greedy(
+    greedy: Tensor, avail: Tensor, epsilon: float, generator: torch.Generator | None = None
+) -> Tensor:
     """With probability epsilon per agent, a uniformly random *available* action."""
     if epsilon <= 0:
         return greedy
@@ -43,16 +44,28 @@ class Policy(torch.nn.Module):
         raise NotImplementedError
 
     @torch.no_grad()
-    def act(self, obs: Tensor, state: Tensor, avail: Tensor, alive: Tensor,
-            prev_actions: Tensor, hidden: Tensor, *, epsilon: float = 0.0,
-            greedy_graph: bool = False, generator: torch.Generator | None = None) -> ActOut:
+    def act(
+        self,
+        obs: Tensor,
+        state: Tensor,
+        avail: Tensor,
+        alive: Tensor,
+        prev_actions: Tensor,
+        hidden: Tensor,
+        *,
+        epsilon: float = 0.0,
+        greedy_graph: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> ActOut:
         """obs [B,N,O], state [B,S], avail Bool[B,N,A], alive Bool[B,N], prev_actions Long[B,N]
         (-1 at an episode's first step), hidden from ``initial_state`` or the last call."""
         raise NotImplementedError
 
     def load_weights(self, tensors: dict[str, np.ndarray | Tensor]) -> None:
-        state = {k: torch.as_tensor(np.asarray(v)) if isinstance(v, np.ndarray) else v
-                 for k, v in tensors.items()}
+        state = {
+            k: torch.as_tensor(np.asarray(v)) if isinstance(v, np.ndarray) else v
+            for k, v in tensors.items()
+        }
         self.load_state_dict(state, strict=True)
 
     def weights(self) -> dict[str, Tensor]:

@@ -62,8 +62,9 @@ def sparsity_loss(tables: Tensor, avail: Tensor, steps: Tensor) -> Tensor:
 class CASEC(PairwiseCG):
     policy_cls = CASECPolicy
 
-    def extra_loss(self, h: Tensor, avail: Tensor,
-                   steps: Tensor) -> dict[str, tuple[float, Tensor]]:
+    def extra_loss(
+        self, h: Tensor, avail: Tensor, steps: Tensor
+    ) -> dict[str, tuple[float, Tensor]]:
         if h.shape[1] < 2:
             return {}
         loss = sparsity_loss(self.net.pair_payoffs(h), avail, steps)

@@ -51,10 +51,17 @@ class PairwisePolicy(Policy):
         """hidden h [G, N, H], avail Bool[G, N, A] -> adjacency Bool[G, N, M] (pairs)."""
         raise NotImplementedError
 
-    def factors(self, h: Tensor, adjacency: Tensor, *, heads: FactorHeads | None = None,
-                groups: dict[int, FactorGroup] | None = None) -> Factors:
-        return build_factors(heads or self.heads, h, adjacency, max_order=2,
-                             scaling=self.scaling, groups=groups)
+    def factors(
+        self,
+        h: Tensor,
+        adjacency: Tensor,
+        *,
+        heads: FactorHeads | None = None,
+        groups: dict[int, FactorGroup] | None = None,
+    ) -> Factors:
+        return build_factors(
+            heads or self.heads, h, adjacency, max_order=2, scaling=self.scaling, groups=groups
+        )
 
     def greedy(self, f: Factors, avail: Tensor) -> Tensor:
         """The joint action on the graph of ``f``: max-plus (anytime) by default."""
@@ -69,15 +76,30 @@ class PairwisePolicy(Policy):
         return FactorHeads.dense((heads or self.heads).cp_of(h, pairs))
 
     @torch.no_grad()
-    def act(self, obs, state, avail, alive, prev_actions, hidden, *, epsilon=0.0,
-            greedy_graph=False, generator=None) -> ActOut:
+    def act(
+        self,
+        obs,
+        state,
+        avail,
+        alive,
+        prev_actions,
+        hidden,
+        *,
+        epsilon=0.0,
+        greedy_graph=False,
+        generator=None,
+    ) -> ActOut:
         h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
         avail = torch.as_tensor(avail, dtype=torch.bool)
         adj = self.choose_graph(h, avail)
         actions = self.greedy(self.factors(h, adj), avail)
         actions = epsilon_greedy(actions, avail, epsilon, generator)
-        return ActOut(actions=actions, hidden=hidden, adjacency=adj,
-                      logp=torch.zeros(adj.shape[0], adj.shape[-1]))
+        return ActOut(
+            actions=actions,
+            hidden=hidden,
+            adjacency=adj,
+            logp=torch.zeros(adj.shape[0], adj.shape[-1]),
+        )
 
 
 class PairwiseCG(Algorithm):
@@ -100,8 +122,9 @@ class PairwiseCG(Algorithm):
         if self.target_copy_due(total_episodes):
             self.target.load_state_dict(self.net.state_dict())
 
-    def extra_loss(self, h: Tensor, avail: Tensor,
-                   steps: Tensor) -> dict[str, tuple[float, Tensor]]:
+    def extra_loss(
+        self, h: Tensor, avail: Tensor, steps: Tensor
+    ) -> dict[str, tuple[float, Tensor]]:
         """Family-specific losses added to the TD loss: h [G, N, H] (online, with grad),
         avail Bool[G, N, A], steps Float[G] (1 on steps inside an episode) -> name ->
         (weight, loss); {} by default."""
@@ -141,14 +164,21 @@ class PairwiseCG(Algorithm):
         loss.backward()
         gn = nn.utils.clip_grad_norm_(self._q_params, a.grad_clip_q)
         self.q_opt.step()
-        stats = {"loss_q": loss_q.item(), "grad_norm_q": float(gn),
-                 "q_taken_mean": masked_mean(q.detach(), mask).item()}
+        stats = {
+            "loss_q": loss_q.item(),
+            "grad_norm_q": float(gn),
+            "q_taken_mean": masked_mean(q.detach(), mask).item(),
+        }
         stats.update({k: x.item() for k, (_, x) in extra.items()})
         return stats
 
     def state_dict(self) -> dict:
-        return {"net": self.net.state_dict(), "target": self.target.state_dict(),
-                "q_opt": self.q_opt.state_dict(), "last_target_update": self.last_target_update}
+        return {
+            "net": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "q_opt": self.q_opt.state_dict(),
+            "last_target_update": self.last_target_update,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self.net.load_state_dict(state["net"])

@@ -56,8 +56,7 @@ class DDFGPolicy(Policy):
         self.rnn = AgentRNN.of(a, spec)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order
-        self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank,
-                                 root=a.cp_root)
+        self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank, root=a.cp_root)
         if self.kind == "full":
             self.register_buffer("fixed_adj", full_pairwise(N), persistent=False)
             self.n_factors = self.fixed_adj.shape[1]
@@ -68,9 +67,16 @@ class DDFGPolicy(Policy):
         self.graph = None
         if self.kind in ("learned", "random"):
             cond_dim = spec.state_dim if a.hyper_condition == "state" else N * a.hidden_dim
-            self.graph = GraphPolicy(N, self.n_factors, a.hidden_dim, cond_dim,
-                                     hyper_hidden=a.hyper_hidden, embed_dim=a.graph_embed,
-                                     kind=self.kind, init_gain=a.graph_init_gain)
+            self.graph = GraphPolicy(
+                N,
+                self.n_factors,
+                a.hidden_dim,
+                cond_dim,
+                hyper_hidden=a.hyper_hidden,
+                embed_dim=a.graph_embed,
+                kind=self.kind,
+                init_gain=a.graph_init_gain,
+            )
 
     def initial_state(self, batch: int) -> Tensor:
         return self.rnn.initial_state(batch)
@@ -85,13 +91,21 @@ class DDFGPolicy(Policy):
         """probs [G, N, M] of the learned/random graph policy."""
         return self.graph(h.detach(), self.condition(h, state), alive)
 
-    def sample_graph(self, h: Tensor, state: Tensor, alive: Tensor, *, greedy: bool,
-                     generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+    def sample_graph(
+        self,
+        h: Tensor,
+        state: Tensor,
+        alive: Tensor,
+        *,
+        greedy: bool,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
         """-> adjacency Bool[G, N, M], logp [G, M]."""
         G, N = h.shape[:2]
         if self.graph is None:
-            adj = (self.fixed_adj if self.kind == "full"
-                   else torch.zeros(N, 0, dtype=torch.bool)).expand(G, -1, -1)
+            adj = (
+                self.fixed_adj if self.kind == "full" else torch.zeros(N, 0, dtype=torch.bool)
+            ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
         probs = self.graph_probs(h, state, alive)
         if greedy and self.eval_graph == "most_probable":
@@ -105,8 +119,9 @@ class DDFGPolicy(Policy):
         return adj, set_log_prob(probs, adj, self.max_order)
 
     def factors(self, h: Tensor, adjacency: Tensor, heads: FactorHeads | None = None) -> Factors:
-        return build_factors(heads or self.heads, h, adjacency, max_order=self.max_order,
-                             scaling=self.scaling)
+        return build_factors(
+            heads or self.heads, h, adjacency, max_order=self.max_order, scaling=self.scaling
+        )
 
     def greedy(self, f: Factors, avail: Tensor, *, acting: bool = False) -> Tensor:
         """Joint actions by max-plus; ``acting``: for the actors' (and evaluation's) choice,
@@ -119,12 +134,28 @@ class DDFGPolicy(Policy):
         return actions
 
     @torch.no_grad()
-    def act(self, obs, state, avail, alive, prev_actions, hidden, *, epsilon=0.0,
-            greedy_graph=False, generator=None) -> ActOut:
+    def act(
+        self,
+        obs,
+        state,
+        avail,
+        alive,
+        prev_actions,
+        hidden,
+        *,
+        epsilon=0.0,
+        greedy_graph=False,
+        generator=None,
+    ) -> ActOut:
         h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
         state, avail = torch.as_tensor(state), torch.as_tensor(avail, dtype=torch.bool)
-        adj, logp = self.sample_graph(h, state, torch.as_tensor(alive, dtype=torch.bool),
-                                      greedy=greedy_graph, generator=generator)
+        adj, logp = self.sample_graph(
+            h,
+            state,
+            torch.as_tensor(alive, dtype=torch.bool),
+            greedy=greedy_graph,
+            generator=generator,
+        )
         actions = self.greedy(self.factors(h, adj), avail, acting=True)
         actions = epsilon_greedy(actions, avail, epsilon, generator)
         return ActOut(actions=actions, hidden=hidden, adjacency=adj, logp=logp)
@@ -168,8 +199,10 @@ class DDFG(Algorithm):
         self.v_shared = a.v_shared_rnn
         if self.v_shared:  # one optimiser (each part at its lr), one clip over both
             v_params = list(self.vheads.parameters())
-            self.q_opt = torch.optim.Adam([{"params": q_params, "lr": a.lr_q},
-                                           {"params": v_params, "lr": a.lr_v}], eps=a.adam_eps)
+            self.q_opt = torch.optim.Adam(
+                [{"params": q_params, "lr": a.lr_q}, {"params": v_params, "lr": a.lr_v}],
+                eps=a.adam_eps,
+            )
             self.v_opt = None
             q_params = q_params + v_params
         else:
@@ -177,8 +210,9 @@ class DDFG(Algorithm):
             self.v_opt = torch.optim.Adam(self.vheads.parameters(), lr=a.lr_v, eps=a.adam_eps)
         self.g_opt = None
         if self.net.graph is not None and self.net.kind == "learned":
-            self.g_opt = torch.optim.Adam(self.net.graph.parameters(), lr=a.lr_graph,
-                                          eps=a.adam_eps)
+            self.g_opt = torch.optim.Adam(
+                self.net.graph.parameters(), lr=a.lr_graph, eps=a.adam_eps
+            )
         self.uses_graph_buffer = self.g_opt is not None
         self._q_params = q_params
         self.last_target_update = 0
@@ -208,8 +242,14 @@ class DDFG(Algorithm):
         h = self.net.rnn(obs, prev)
         H = h.shape[-1]
         groups = group(adj, self.net.max_order)
-        f = build_factors(self.net.heads, h.reshape(G, N, H), adj, max_order=self.net.max_order,
-                          scaling=self.net.scaling, groups=groups)
+        f = build_factors(
+            self.net.heads,
+            h.reshape(G, N, H),
+            adj,
+            max_order=self.net.max_order,
+            scaling=self.net.scaling,
+            groups=groups,
+        )
         taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1).reshape(G, N)
         q = f.value_at(taken).reshape(B, T1)[:, :T]
         # Double Q: the online net's max-plus on the stored graph, scored by the target net.
@@ -217,8 +257,14 @@ class DDFG(Algorithm):
         u_star = self.net.greedy(f, avail)
         with torch.no_grad():
             h_t = self.target.rnn(obs, prev).reshape(G, N, H)
-            ft = build_factors(self.target.heads, h_t, adj, max_order=self.net.max_order,
-                               scaling=self.net.scaling, groups=groups)
+            ft = build_factors(
+                self.target.heads,
+                h_t,
+                adj,
+                max_order=self.net.max_order,
+                scaling=self.net.scaling,
+                groups=groups,
+            )
             q_next = ft.value_at(u_star).reshape(B, T1)[:, 1:]
             y = rewards + a.gamma * cont * q_next
             v_next, _ = factor_v(self.target_v, h_t, groups, f.n_factors, f.scale)
@@ -242,8 +288,12 @@ class DDFG(Algorithm):
             self.v_opt.zero_grad(set_to_none=True)
             loss_v.backward()
             self.v_opt.step()
-        return {"loss_q": loss_q.item(), "loss_v": loss_v.item(), "grad_norm_q": float(gn),
-                "q_taken_mean": masked_mean(q.detach(), mask).item()}
+        return {
+            "loss_q": loss_q.item(),
+            "loss_v": loss_v.item(),
+            "grad_norm_q": float(gn),
+            "q_taken_mean": masked_mean(q.detach(), mask).item(),
+        }
 
     def graph_active(self, env_steps: int) -> bool:
         return self.g_opt is not None and env_steps >= self.cfg.algo.graph_train_start
@@ -275,8 +325,9 @@ class DDFG(Algorithm):
         with torch.no_grad():
             h = rnn(obs, prev_actions(actions)).reshape(G, N, -1)
             groups = group(adj, self.net.max_order)
-            f = build_factors(heads, h, adj, max_order=self.net.max_order,
-                              scaling=self.net.scaling, groups=groups)
+            f = build_factors(
+                heads, h, adj, max_order=self.net.max_order, scaling=self.net.scaling, groups=groups
+            )
             q_j = f.per_factor_at(self.net.greedy(f, avail))
             _, v_j = factor_v(vheads, h, groups, M, f.scale)
             delta = (q_j - v_j).reshape(B, T1, M)[:, :T]
@@ -301,15 +352,21 @@ class DDFG(Algorithm):
             loss.backward()
             nn.utils.clip_grad_norm_(self.net.graph.parameters(), a.grad_clip_graph)
             self.g_opt.step()
-            stats = {"loss_graph": loss_pg.item(), "graph_entropy": ent.item(),
-                     "graph_ratio_dev": masked_mean((ratio.detach() - 1).abs(), valid).item()}
+            stats = {
+                "loss_graph": loss_pg.item(),
+                "graph_entropy": ent.item(),
+                "graph_ratio_dev": masked_mean((ratio.detach() - 1).abs(), valid).item(),
+            }
         return stats
 
     def state_dict(self) -> dict:
         out = {
-            "net": self.net.state_dict(), "vheads": self.vheads.state_dict(),
-            "target": self.target.state_dict(), "target_v": self.target_v.state_dict(),
-            "q_opt": self.q_opt.state_dict(), "last_target_update": self.last_target_update,
+            "net": self.net.state_dict(),
+            "vheads": self.vheads.state_dict(),
+            "target": self.target.state_dict(),
+            "target_v": self.target_v.state_dict(),
+            "q_opt": self.q_opt.state_dict(),
+            "last_target_update": self.last_target_update,
         }
         if self.v_opt is not None:
             out["v_opt"] = self.v_opt.state_dict()

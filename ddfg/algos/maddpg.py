@@ -47,8 +47,9 @@ def masked_logits(logits: Tensor, avail: Tensor) -> Tensor:
     return logits.masked_fill(~avail, MASKED_LOGIT)
 
 
-def gumbel_softmax_hard(logits: Tensor, avail: Tensor, temperature: float,
-                        generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+def gumbel_softmax_hard(
+    logits: Tensor, avail: Tensor, temperature: float, generator: torch.Generator | None = None
+) -> tuple[Tensor, Tensor]:
     """Straight-through hard Gumbel-softmax over the available actions.
 
     logits [..., A], avail Bool[..., A] -> (y [..., A], index Long[...]). With g ~ Gumbel(0, 1)
@@ -88,8 +89,19 @@ class MADDPGPolicy(Policy):
         return self.head(self.rnn(obs, prev_actions(actions)))
 
     @torch.no_grad()
-    def act(self, obs, state, avail, alive, prev_actions, hidden, *, epsilon=0.0,
-            greedy_graph=False, generator=None) -> ActOut:
+    def act(
+        self,
+        obs,
+        state,
+        avail,
+        alive,
+        prev_actions,
+        hidden,
+        *,
+        epsilon=0.0,
+        greedy_graph=False,
+        generator=None,
+    ) -> ActOut:
         h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
         avail = torch.as_tensor(avail, dtype=torch.bool)
         logits = self.head(h)
@@ -99,8 +111,12 @@ class MADDPGPolicy(Policy):
             _, actions = gumbel_softmax_hard(logits, avail, self.temperature, generator)
             actions = epsilon_greedy(actions, avail, epsilon, generator)
         B, N = actions.shape
-        return ActOut(actions=actions, hidden=hidden,
-                      adjacency=torch.zeros(B, N, 0, dtype=torch.bool), logp=torch.zeros(B, 0))
+        return ActOut(
+            actions=actions,
+            hidden=hidden,
+            adjacency=torch.zeros(B, N, 0, dtype=torch.bool),
+            logp=torch.zeros(B, 0),
+        )
 
 
 class TeamCritic(nn.Module):
@@ -109,8 +125,10 @@ class TeamCritic(nn.Module):
     def __init__(self, state_dim: int, n_agents: int, n_actions: int, hidden_dim: int):
         super().__init__()
         self.net = nn.Sequential(
-            nn.Linear(state_dim + n_agents * n_actions, hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
+            nn.Linear(state_dim + n_agents * n_actions, hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, hidden_dim),
+            nn.ReLU(),
             nn.Linear(hidden_dim, 1),
         )
 
@@ -181,8 +199,11 @@ class MADDPG(Algorithm):
         loss.backward()
         gn = nn.utils.clip_grad_norm_(self.critic.parameters(), a.grad_clip_q)
         self.critic_opt.step()
-        return {"loss_q": loss.item(), "grad_norm_q": float(gn),
-                "q_taken_mean": masked_mean(q.detach(), mask).item()}
+        return {
+            "loss_q": loss.item(),
+            "grad_norm_q": float(gn),
+            "q_taken_mean": masked_mean(q.detach(), mask).item(),
+        }
 
     def actor_step(self, batch: dict[str, Tensor]) -> dict[str, float]:
         a = self.cfg.algo
@@ -209,15 +230,21 @@ class MADDPG(Algorithm):
         loss.backward()
         gn = nn.utils.clip_grad_norm_(self.actor.parameters(), a.grad_clip_q)
         self.actor_opt.step()
-        return {"loss_actor": loss.item(), "actor_q_mean": objective.item(),
-                "actor_logit_sq": reg.item(), "grad_norm_actor": float(gn)}
+        return {
+            "loss_actor": loss.item(),
+            "actor_q_mean": objective.item(),
+            "actor_logit_sq": reg.item(),
+            "grad_norm_actor": float(gn),
+        }
 
     def state_dict(self) -> dict:
         return {
-            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
             "target_actor": self.target_actor.state_dict(),
             "target_critic": self.target_critic.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
             "steps": self.steps,
         }
 

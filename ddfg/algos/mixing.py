@@ -77,15 +77,30 @@ class AgentQPolicy(Policy):
         return h, self.q_values(h)
 
     @torch.no_grad()
-    def act(self, obs, state, avail, alive, prev_actions, hidden, *, epsilon=0.0,
-            greedy_graph=False, generator=None) -> ActOut:
+    def act(
+        self,
+        obs,
+        state,
+        avail,
+        alive,
+        prev_actions,
+        hidden,
+        *,
+        epsilon=0.0,
+        greedy_graph=False,
+        generator=None,
+    ) -> ActOut:
         h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
         avail = torch.as_tensor(avail, dtype=torch.bool)
         actions = masked_argmax(self.q_values(h), avail)
         actions = epsilon_greedy(actions, avail, epsilon, generator)
         B, N = actions.shape
-        return ActOut(actions=actions, hidden=hidden,
-                      adjacency=torch.zeros(B, N, 0, dtype=torch.bool), logp=torch.zeros(B, 0))
+        return ActOut(
+            actions=actions,
+            hidden=hidden,
+            adjacency=torch.zeros(B, N, 0, dtype=torch.bool),
+            logp=torch.zeros(B, 0),
+        )
 
 
 @dataclass
@@ -175,11 +190,22 @@ class MixingAlgorithm(Algorithm):
         h, q = self.net(obs, prev)
         with torch.no_grad():
             h_t, q_t = self.target(obs, prev)
-        return Step(obs=obs, prev=prev, state=batch["state"].float(), avail=avail,
-                    actions=actions, rewards=batch["rewards"].float(),
-                    cont=1.0 - batch["terminated"].float(), mask=batch["mask"].float(),
-                    gamma=self.cfg.algo.gamma, h=h, q=q,
-                    greedy=masked_argmax(q.detach(), avail), h_target=h_t, q_target=q_t)
+        return Step(
+            obs=obs,
+            prev=prev,
+            state=batch["state"].float(),
+            avail=avail,
+            actions=actions,
+            rewards=batch["rewards"].float(),
+            cont=1.0 - batch["terminated"].float(),
+            mask=batch["mask"].float(),
+            gamma=self.cfg.algo.gamma,
+            h=h,
+            q=q,
+            greedy=masked_argmax(q.detach(), avail),
+            h_target=h_t,
+            q_target=q_t,
+        )
 
     @torch.no_grad()
     def joint_q(self, batch: dict[str, Tensor]) -> Tensor:
@@ -203,8 +229,12 @@ class MixingAlgorithm(Algorithm):
         return loss, {"q_taken_mean": masked_mean(q_tot.detach(), s.mask).item()}
 
     def state_dict(self) -> dict:
-        out = {"net": self.net.state_dict(), "target": self.target.state_dict(),
-               "opt": self.opt.state_dict(), "last_target_update": self.last_target_update}
+        out = {
+            "net": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "opt": self.opt.state_dict(),
+            "last_target_update": self.last_target_update,
+        }
         if self.mixer is not None:
             out["mixer"] = self.mixer.state_dict()
             out["target_mixer"] = self.target_mixer.state_dict()
@@ -296,9 +326,12 @@ class WeightedQMIX(MixingAlgorithm):
             w = torch.where(good, torch.ones_like(y), torch.full_like(y, alpha))
         loss_qmix = masked_mean(w * (q_tot - y).pow(2), s.mask)
         loss_central = masked_mean((q_star - y).pow(2), s.mask)
-        stats = {"loss_qmix": loss_qmix.item(), "loss_central": loss_central.item(),
-                 "q_taken_mean": masked_mean(q_tot.detach(), s.mask).item(),
-                 "wqmix_weight_mean": masked_mean(w, s.mask).item()}
+        stats = {
+            "loss_qmix": loss_qmix.item(),
+            "loss_central": loss_central.item(),
+            "q_taken_mean": masked_mean(q_tot.detach(), s.mask).item(),
+            "wqmix_weight_mean": masked_mean(w, s.mask).item(),
+        }
         return loss_qmix + loss_central, stats
 
 

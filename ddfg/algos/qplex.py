@@ -25,12 +25,19 @@ from ddfg.mixers import QPlexMixer
 class QPLEX(MixingAlgorithm):
     def make_mixer(self) -> nn.Module:
         a = self.cfg.algo
-        return QPlexMixer(self.spec.n_agents, self.spec.n_actions, self.spec.state_dim,
-                          a.mixing_embed, a.hypernet_embed, a.qplex_heads)
+        return QPlexMixer(
+            self.spec.n_agents,
+            self.spec.n_actions,
+            self.spec.state_dim,
+            a.mixing_embed,
+            a.hypernet_embed,
+            a.qplex_heads,
+        )
 
     @staticmethod
-    def q_tot(mixer: QPlexMixer, q: Tensor, actions: Tensor, avail: Tensor,
-              state: Tensor) -> Tensor:
+    def q_tot(
+        mixer: QPlexMixer, q: Tensor, actions: Tensor, avail: Tensor, state: Tensor
+    ) -> Tensor:
         """q [..., N, A] utilities, actions Long[..., N], avail Bool[..., N, A], state
         [..., S] -> Q_tot [...]."""
         return mixer(pick(q, actions), masked_max(q, avail), actions, state)

@@ -58,6 +58,10 @@ class QTRAN(MixingAlgorithm):
         gap = s.q_taken.sum(-1) - q_jt.detach() + v_jt
         l_nopt = masked_mean(gap.clamp(max=0.0).pow(2), s.mask)
         loss = l_td + a.qtran_opt_weight * l_opt + a.qtran_nopt_weight * l_nopt
-        stats = {"loss_td": l_td.item(), "loss_opt": l_opt.item(), "loss_nopt": l_nopt.item(),
-                 "q_taken_mean": masked_mean(q_jt.detach(), s.mask).item()}
+        stats = {
+            "loss_td": l_td.item(),
+            "loss_opt": l_opt.item(),
+            "loss_nopt": l_nopt.item(),
+            "q_taken_mean": masked_mean(q_jt.detach(), s.mask).item(),
+        }
         return loss, stats

@@ -44,8 +44,9 @@ class SOPCGPolicy(PairwisePolicy):
         if self.n_factors == 0:
             return torch.zeros(h.shape[0], N, 0, dtype=torch.bool)
         weights = max_pair_payoff(self.pair_payoffs(h).detach(), avail)
-        edges = (max_spanning_tree(weights) if self.graph_class == "tree"
-                 else greedy_matching(weights))
+        edges = (
+            max_spanning_tree(weights) if self.graph_class == "tree" else greedy_matching(weights)
+        )
         return edges_to_adjacency(edges, N)
 
     def greedy(self, f: Factors, avail: Tensor) -> Tensor:

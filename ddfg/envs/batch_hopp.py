@@ -90,8 +90,7 @@ def _write_outputs(b, grid, apos, radius, catch_nb, mask_occ, obs, state, avail)
 
 @njit(cache=True)
 def _reset_kernel(
-    mask, cells, grid, apos, ppos, palive, t, done, radius, catch_nb, mask_occ, obs, state,
-    avail
+    mask, cells, grid, apos, ppos, palive, t, done, radius, catch_nb, mask_occ, obs, state, avail
 ):
     """Place env b (where mask[b]) from cells[b] [N+P] (flat cell indices, agents first)."""
     n = apos.shape[1]

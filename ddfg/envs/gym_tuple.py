@@ -44,8 +44,14 @@ class TupleParallelEnv:
 
     metadata: dict = {}
 
-    def __init__(self, env, *, time_limit: int | None = None,
-                 action_masks: Callable | None = None, name: str = "env"):
+    def __init__(
+        self,
+        env,
+        *,
+        time_limit: int | None = None,
+        action_masks: Callable | None = None,
+        name: str = "env",
+    ):
         if not is_tuple_env(env):
             raise EnvAdapterError(
                 f"{name}: {type(env).__name__} does not have Tuple observation and action "
@@ -54,8 +60,9 @@ class TupleParallelEnv:
             )
         obs_sp, act_sp = env.observation_space.spaces, env.action_space.spaces
         if len(obs_sp) != len(act_sp):
-            raise EnvAdapterError(f"{name}: {len(obs_sp)} observation spaces, "
-                                  f"{len(act_sp)} action spaces")
+            raise EnvAdapterError(
+                f"{name}: {len(obs_sp)} observation spaces, {len(act_sp)} action spaces"
+            )
         self.env = env
         self.time_limit = None if time_limit is None else int(time_limit)
         self.action_masks = action_masks
@@ -141,11 +148,18 @@ def lbf_action_masks(env) -> list[np.ndarray]:
     return out
 
 
-def batch_gym_tuple(make_env: Callable[[], object], n_envs: int,
-                    seeds: None | int | Sequence = None, *, episode_limit: int,
-                    time_limit: int | None = None, action_masks: Callable | None = None,
-                    team_reward: str = "sum", episode_metrics: Sequence[str] = (),
-                    name: str = "env") -> BatchParallelEnv:
+def batch_gym_tuple(
+    make_env: Callable[[], object],
+    n_envs: int,
+    seeds: None | int | Sequence = None,
+    *,
+    episode_limit: int,
+    time_limit: int | None = None,
+    action_masks: Callable | None = None,
+    team_reward: str = "sum",
+    episode_metrics: Sequence[str] = (),
+    name: str = "env",
+) -> BatchParallelEnv:
     """``n_envs`` Gymnasium tuple-space envs as one batch env (``BatchParallelEnv``).
 
     team_reward defaults to "sum": these envs hand out individual shares of a team's gain.
@@ -153,8 +167,13 @@ def batch_gym_tuple(make_env: Callable[[], object], n_envs: int,
     """
     limit = episode_limit if time_limit is None else time_limit
     return BatchParallelEnv(
-        lambda: TupleParallelEnv(make_env(), time_limit=limit, action_masks=action_masks,
-                                 name=name),
-        n_envs, seeds, episode_limit=episode_limit, team_reward=team_reward,
-        episode_metrics=episode_metrics, name=name,
+        lambda: TupleParallelEnv(
+            make_env(), time_limit=limit, action_masks=action_masks, name=name
+        ),
+        n_envs,
+        seeds,
+        episode_limit=episode_limit,
+        team_reward=team_reward,
+        episode_metrics=episode_metrics,
+        name=name,
     )

@@ -281,8 +281,7 @@ class HOPredatorPrey(ParallelEnv):
             for a, (dr, dc) in enumerate(MOVES):
                 cell = (r + dr, c + dc)
                 # an occupied cell: masked, or (paper's code) available and the move fails
-                masks[i, a] = (not self._blocked(cell) if self.mask_occupied
-                               else self._inside(cell))
+                masks[i, a] = not self._blocked(cell) if self.mask_occupied else self._inside(cell)
             masks[i, STAY] = 1
             masks[i, CATCH] = any((r + dr, c + dc) in live for dr, dc in self._catch_offsets)
         return masks

@@ -60,9 +60,7 @@ class EnvAdapterError(ValueError):
 def load_factory(path: str) -> Callable:
     """``"package.module:function"`` (the attribute may be dotted) -> the callable."""
     if not isinstance(path, str) or path.count(":") != 1:
-        raise EnvAdapterError(
-            f"env.factory={path!r} must be 'package.module:function' (one ':')"
-        )
+        raise EnvAdapterError(f"env.factory={path!r} must be 'package.module:function' (one ':')")
     module_name, attr = path.split(":")
     if not module_name or not attr:
         raise EnvAdapterError(f"env.factory={path!r} must be 'package.module:function'")
@@ -111,7 +109,7 @@ class _AgentLayout:
                 raise EnvAdapterError(f"{where}: agent {agent!r} observes only an action_mask")
             space = spaces.Dict(rest)
             if len(rest) == 1:  # the usual {"observation": Box, "action_mask": ...}
-                (key, sub), = rest.items()
+                ((key, sub),) = rest.items()
                 if isinstance(sub, spaces.Box):
                     self.box, space = key, sub
         self.space = space
@@ -150,8 +148,7 @@ def _check_parallel(env, where: str) -> None:
     for name in ("possible_agents", "observation_space", "action_space", "reset", "step"):
         if not hasattr(env, name):
             raise EnvAdapterError(
-                f"{where} returned {type(env).__name__}, not a PettingZoo ParallelEnv "
-                f"(no {name!r})"
+                f"{where} returned {type(env).__name__}, not a PettingZoo ParallelEnv (no {name!r})"
             )
 
 
@@ -239,8 +236,14 @@ class BatchParallelEnv:
         self._metrics = {m: np.full(b, np.nan, np.float32) for m in self.metric_names}
         self._views = tuple(
             _read_only(x)
-            for x in (self._obs, self._state, self._avail, self._reward, self._terminated,
-                      self._truncated)
+            for x in (
+                self._obs,
+                self._state,
+                self._avail,
+                self._reward,
+                self._terminated,
+                self._truncated,
+            )
         )
         self._alive_view = _read_only(self._alive)
 
@@ -340,9 +343,7 @@ class BatchParallelEnv:
     def _step_one(self, i: int, acts: np.ndarray) -> None:
         env = self.envs[i]
         acting = [k for k in range(self.n_agents) if self._alive[i, k]]
-        joint = {
-            self.agents[k]: int(acts[k]) + self.layouts[k].start for k in acting
-        }
+        joint = {self.agents[k]: int(acts[k]) + self.layouts[k].start for k in acting}
         obs, rewards, terms, truncs, infos = env.step(joint)
         names = [self.agents[k] for k in acting]
         vals = [float(rewards[a]) for a in names if a in rewards]
@@ -354,7 +355,7 @@ class BatchParallelEnv:
         remaining = set(env.agents)
         live = [False] * self.n_agents
         for k, a in zip(acting, names):
-            live[k] = (a in remaining and not terms.get(a, False) and not truncs.get(a, False))
+            live[k] = a in remaining and not terms.get(a, False) and not truncs.get(a, False)
         # agents that enter during the episode
         for a in remaining:
             k = self._index.get(a)

@@ -54,8 +54,10 @@ def _split_kwargs(env_cfg) -> tuple[dict, dict]:
         raise EnvAdapterError(f"env.kwargs.adapter must be a mapping, got {adapter!r}")
     unknown = set(adapter) - {"team_reward", "episode_metrics"}
     if unknown:
-        raise EnvAdapterError(f"env.kwargs.adapter: unknown keys {sorted(unknown)} "
-                              "(known: team_reward, episode_metrics)")
+        raise EnvAdapterError(
+            f"env.kwargs.adapter: unknown keys {sorted(unknown)} "
+            "(known: team_reward, episode_metrics)"
+        )
     return kwargs, adapter
 
 
@@ -72,8 +74,7 @@ def _import(module: str, name: str, extra: str = "envs"):
 
 def _batch(make, env_cfg, n_envs, seed, name, adapter, **defaults):
     opts = {**defaults, **adapter}
-    return BatchParallelEnv(make, n_envs, seed, episode_limit=env_cfg.max_steps, name=name,
-                            **opts)
+    return BatchParallelEnv(make, n_envs, seed, episode_limit=env_cfg.max_steps, name=name, **opts)
 
 
 def _pettingzoo(env_cfg, n_envs: int, seed: int):
@@ -91,8 +92,9 @@ def _pettingzoo(env_cfg, n_envs: int, seed: int):
         return made.pop() if made else fn(**kwargs)
 
     if is_tuple_env(made[0]):
-        return batch_gym_tuple(make, n_envs, seed, episode_limit=env_cfg.max_steps,
-                               name=env_cfg.factory, **adapter)
+        return batch_gym_tuple(
+            make, n_envs, seed, episode_limit=env_cfg.max_steps, name=env_cfg.factory, **adapter
+        )
     return _batch(make, env_cfg, n_envs, seed, env_cfg.factory, adapter)
 
 
@@ -101,23 +103,31 @@ def _pursuit(env_cfg, n_envs: int, seed: int):
     mod = _import("pettingzoo.sisl.pursuit.pursuit", "pursuit")  # pursuit_v5, no deprecation
     kwargs, adapter = _split_kwargs(env_cfg)
     kwargs = {"n_pursuers": env_cfg.n_agents, "max_cycles": env_cfg.max_steps, **kwargs}
-    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "pursuit",
-                  adapter)
+    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "pursuit", adapter)
 
 
 def _mpe_spread(env_cfg, n_envs: int, seed: int):
     """MPE simple_spread (package mpe2), discrete actions, N agents and N landmarks."""
     mod = _import("mpe2.simple_spread_v3", "mpe_spread")
     kwargs, adapter = _split_kwargs(env_cfg)
-    kwargs = {"N": env_cfg.n_agents, "max_cycles": env_cfg.max_steps, **kwargs,
-              "continuous_actions": False}
-    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "mpe_spread",
-                  adapter)
+    kwargs = {
+        "N": env_cfg.n_agents,
+        "max_cycles": env_cfg.max_steps,
+        **kwargs,
+        "continuous_actions": False,
+    }
+    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "mpe_spread", adapter)
 
 
 _LBF_DEFAULTS = {
-    "min_player_level": 1, "max_player_level": 2, "min_food_level": 1, "max_food_level": None,
-    "field_size": (8, 8), "max_num_food": 2, "sight": 8, "force_coop": True,
+    "min_player_level": 1,
+    "max_player_level": 2,
+    "min_food_level": 1,
+    "max_food_level": None,
+    "field_size": (8, 8),
+    "max_num_food": 2,
+    "sight": 8,
+    "force_coop": True,
 }
 
 
@@ -127,13 +137,23 @@ def _lbf(env_cfg, n_envs: int, seed: int):
     from ddfg.envs.gym_tuple import batch_gym_tuple, lbf_action_masks
 
     kwargs, adapter = _split_kwargs(env_cfg)
-    kwargs = {**_LBF_DEFAULTS, "players": env_cfg.n_agents,
-              "max_episode_steps": env_cfg.max_steps, **kwargs}
+    kwargs = {
+        **_LBF_DEFAULTS,
+        "players": env_cfg.n_agents,
+        "max_episode_steps": env_cfg.max_steps,
+        **kwargs,
+    }
     if isinstance(kwargs.get("field_size"), list):
         kwargs["field_size"] = tuple(kwargs["field_size"])
-    return batch_gym_tuple(lambda: mod.ForagingEnv(**kwargs), n_envs, seed,
-                           episode_limit=env_cfg.max_steps, action_masks=lbf_action_masks,
-                           name="lbf", **adapter)
+    return batch_gym_tuple(
+        lambda: mod.ForagingEnv(**kwargs),
+        n_envs,
+        seed,
+        episode_limit=env_cfg.max_steps,
+        action_masks=lbf_action_masks,
+        name="lbf",
+        **adapter,
+    )
 
 
 _RWARE_SIZES = {"tiny": (1, 3), "small": (2, 3), "medium": (2, 5), "large": (3, 5)}
@@ -151,25 +171,40 @@ def _rware(env_cfg, n_envs: int, seed: int):
     if size not in _RWARE_SIZES:
         raise EnvAdapterError(f"env.kwargs.size={size!r}: one of {list(_RWARE_SIZES)}")
     if difficulty not in _RWARE_DIFFICULTY:
-        raise EnvAdapterError(f"env.kwargs.difficulty={difficulty!r}: one of "
-                              f"{list(_RWARE_DIFFICULTY)}")
+        raise EnvAdapterError(
+            f"env.kwargs.difficulty={difficulty!r}: one of {list(_RWARE_DIFFICULTY)}"
+        )
     reward_type = kwargs.pop("reward_type", "individual")
     try:
         reward_type = mod.RewardType[str(reward_type).upper()]
     except KeyError:
-        raise EnvAdapterError(f"env.kwargs.reward_type={reward_type!r}: one of "
-                              f"{[r.name.lower() for r in mod.RewardType]}") from None
+        raise EnvAdapterError(
+            f"env.kwargs.reward_type={reward_type!r}: one of "
+            f"{[r.name.lower() for r in mod.RewardType]}"
+        ) from None
     n = env_cfg.n_agents
     rows, cols = _RWARE_SIZES[size]
     kwargs = {
-        "column_height": 8, "shelf_rows": rows, "shelf_columns": cols, "n_agents": n,
-        "msg_bits": 0, "sensor_range": 1,
+        "column_height": 8,
+        "shelf_rows": rows,
+        "shelf_columns": cols,
+        "n_agents": n,
+        "msg_bits": 0,
+        "sensor_range": 1,
         "request_queue_size": max(1, int(n * _RWARE_DIFFICULTY[difficulty])),
-        "max_inactivity_steps": None, "max_steps": env_cfg.max_steps,
-        "reward_type": reward_type, **kwargs,
+        "max_inactivity_steps": None,
+        "max_steps": env_cfg.max_steps,
+        "reward_type": reward_type,
+        **kwargs,
     }
-    return batch_gym_tuple(lambda: mod.Warehouse(**kwargs), n_envs, seed,
-                           episode_limit=env_cfg.max_steps, name="rware", **adapter)
+    return batch_gym_tuple(
+        lambda: mod.Warehouse(**kwargs),
+        n_envs,
+        seed,
+        episode_limit=env_cfg.max_steps,
+        name="rware",
+        **adapter,
+    )
 
 
 def _smax(env_cfg, n_envs: int, seed: int):
@@ -195,10 +230,16 @@ def _smac(env_cfg, n_envs: int, seed: int):
 
 
 ENVS = {
-    "hopp": _hopp, "pp": _hopp, "matrix": _matrix,
+    "hopp": _hopp,
+    "pp": _hopp,
+    "matrix": _matrix,
     "pettingzoo": _pettingzoo,
-    "pursuit": _pursuit, "mpe_spread": _mpe_spread, "lbf": _lbf, "rware": _rware,
-    "smax": _smax, "smac": _smac,
+    "pursuit": _pursuit,
+    "mpe_spread": _mpe_spread,
+    "lbf": _lbf,
+    "rware": _rware,
+    "smax": _smax,
+    "smac": _smac,
 }
 
 

@@ -38,15 +38,18 @@ def smac_unavailable() -> str | None:
     except (ImportError, ValueError):
         spec = None
     if spec is None:
-        return ("oxwhirl's smac is not installed "
-                "(pip install git+https://github.com/oxwhirl/smac.git)")
+        return (
+            "oxwhirl's smac is not installed (pip install git+https://github.com/oxwhirl/smac.git)"
+        )
     try:
         env_spec = importlib.util.find_spec("smac.env")
     except (ImportError, ValueError):
         env_spec = None
     if env_spec is None:
-        return ("the installed 'smac' has no smac.env: it is SMAC3 (PyPI's hyperparameter "
-                "optimiser), not oxwhirl's StarCraft Multi-Agent Challenge")
+        return (
+            "the installed 'smac' has no smac.env: it is SMAC3 (PyPI's hyperparameter "
+            "optimiser), not oxwhirl's StarCraft Multi-Agent Challenge"
+        )
     root = Path(os.environ.get("SC2PATH", Path.home() / "StarCraftII"))
     if not root.is_dir():
         return f"StarCraft II is not installed (no {root}; set SC2PATH)"
@@ -87,8 +90,10 @@ class OxwhirlParallelEnv:
         obs = self.env.get_obs()
         avail = self.env.get_avail_actions()
         o = {a: np.asarray(obs[i], np.float32) for i, a in enumerate(self.possible_agents)}
-        infos = {a: {**info, "action_mask": np.asarray(avail[i], np.int8)}
-                 for i, a in enumerate(self.possible_agents)}
+        infos = {
+            a: {**info, "action_mask": np.asarray(avail[i], np.int8)}
+            for i, a in enumerate(self.possible_agents)
+        }
         return o, infos
 
     def reset(self, seed=None, options=None):
@@ -122,8 +127,9 @@ class OxwhirlParallelEnv:
         self.env.close()
 
 
-def batch_smac(n_envs: int, seeds: None | int | Sequence = None, *, map_name: str = "3s5z",
-               **smac_kwargs) -> BatchParallelEnv:
+def batch_smac(
+    n_envs: int, seeds: None | int | Sequence = None, *, map_name: str = "3s5z", **smac_kwargs
+) -> BatchParallelEnv:
     """``n_envs`` StarCraft2Env(map_name, seed=seeds[i], **smac_kwargs) as one batch env."""
     why = smac_unavailable()
     if why is not None:
@@ -134,11 +140,19 @@ def batch_smac(n_envs: int, seeds: None | int | Sequence = None, *, map_name: st
         seed_list = [None if seeds is None else int(seeds) + i for i in range(n_envs)]
     else:
         seed_list = list(seeds)
-    envs = [OxwhirlParallelEnv(StarCraft2Env(map_name=map_name, seed=s, **smac_kwargs))
-            for s in seed_list]
+    envs = [
+        OxwhirlParallelEnv(StarCraft2Env(map_name=map_name, seed=s, **smac_kwargs))
+        for s in seed_list
+    ]
     made = iter(envs)
     # state_dim from get_env_info: no game starts before the first reset
-    return BatchParallelEnv(lambda: next(made), n_envs, None,
-                            episode_limit=envs[0].episode_limit, team_reward="mean",
-                            episode_metrics=("battle_won",), name=f"smac:{map_name}",
-                            state_dim=envs[0].state_dim)
+    return BatchParallelEnv(
+        lambda: next(made),
+        n_envs,
+        None,
+        episode_limit=envs[0].episode_limit,
+        team_reward="mean",
+        episode_metrics=("battle_won",),
+        name=f"smac:{map_name}",
+        state_dim=envs[0].state_dim,
+    )

@@ -120,12 +120,17 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
         fresh = jax.vmap(reset_one)(keys)
         pick = jax.tree.map(
             lambda new, cur: jnp.where(mask.reshape((-1,) + (1,) * (new.ndim - 1)), new, cur),
-            fresh[:2], (keys, states),
+            fresh[:2],
+            (keys, states),
         )
         return (*pick, *fresh[2:])
 
-    out = _COMPILED[key] = (env, jax.jit(reset_where), jax.jit(jax.vmap(step_one)),
-                            jax.vmap(reset_one))
+    out = _COMPILED[key] = (
+        env,
+        jax.jit(reset_where),
+        jax.jit(jax.vmap(step_one)),
+        jax.vmap(reset_one),
+    )
     return out
 
 
@@ -139,8 +144,15 @@ class BatchSMAX:
     obs_dtype = np.float32
     state_dtype = np.float32
 
-    def __init__(self, n_envs: int, seeds: None | int | Sequence = None, *,
-                 map_name: str = "3s5z", max_steps: int = 100, **smax_kwargs):
+    def __init__(
+        self,
+        n_envs: int,
+        seeds: None | int | Sequence = None,
+        *,
+        map_name: str = "3s5z",
+        max_steps: int = 100,
+        **smax_kwargs,
+    ):
         require_jaxmarl()
         import jax
         import jax.numpy as jnp
@@ -159,7 +171,8 @@ class BatchSMAX:
         self.map_name = map_name
         self.episode_limit = int(max_steps)
         env, self._reset_where, self._step, reset_all = _compiled(
-            map_name, self.episode_limit, smax_kwargs)
+            map_name, self.episode_limit, smax_kwargs
+        )
         self.env = env
         self.agents = list(env.agents)
         n = self.n_agents = len(self.agents)
@@ -203,8 +216,7 @@ class BatchSMAX:
         m = np.ones(self.n_envs, np.bool_) if mask is None else np.asarray(mask, np.bool_)
         if m.shape != (self.n_envs,):
             raise ValueError(f"mask must have shape ({self.n_envs},), got {m.shape}")
-        self._keys, self._states, *out = self._reset_where(self._keys, self._states,
-                                                           jnp.asarray(m))
+        self._keys, self._states, *out = self._reset_where(self._keys, self._states, jnp.asarray(m))
         self._take(*out, rows=m)
         self._t[m] = 0
         self._done[m] = False
@@ -231,10 +243,12 @@ class BatchSMAX:
             ok = np.take_along_axis(self._avail, acts[..., None].astype(np.intp), 2)[..., 0] > 0
         if not ok.all():
             i, k = (int(x) for x in np.argwhere(~ok)[0])
-            raise ValueError(f"env {i}, {self.agents[k]}: action {int(acts[i, k])} "
-                             "is not available")
-        (self._keys, self._states, obs, state, avail, alive, reward, term,
-         won) = self._step(self._keys, self._states, jnp.asarray(acts, dtype=jnp.int32))
+            raise ValueError(
+                f"env {i}, {self.agents[k]}: action {int(acts[i, k])} is not available"
+            )
+        (self._keys, self._states, obs, state, avail, alive, reward, term, won) = self._step(
+            self._keys, self._states, jnp.asarray(acts, dtype=jnp.int32)
+        )
         self._take(obs, state, avail, alive)
         self._t += 1
         term = np.asarray(term)
@@ -242,5 +256,11 @@ class BatchSMAX:
         done = term | trunc
         self._done |= done
         self._won[done] = np.asarray(won)[done].astype(np.float32)
-        return (self._obs.copy(), self._state.copy(), self._avail.copy(),
-                np.asarray(reward, dtype=np.float32), term.copy(), trunc.copy())
+        return (
+            self._obs.copy(),
+            self._state.copy(),
+            self._avail.copy(),
+            np.asarray(reward, dtype=np.float32),
+            term.copy(),
+            trunc.copy(),
+        )

@@ -13,8 +13,7 @@ from ddfg.envs.registry import make_batch_env
 from ddfg.runner import env_spec
 from protocol import EpisodeSpec, decode, validate_episode
 
-TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15",
-        "algo.n_factors=2"]
+TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15", "algo.n_factors=2"]
 
 
 def _setup(extra=()):
@@ -81,15 +80,17 @@ def test_weights_version_and_evaluation():
     res = evaluate_policy(make_batch_env(cfg.env, 3, 5), pol, 3)
     assert set(res) >= {"test_return_mean", "test_return_std", "test_length_mean"}
     assert 1 <= res["test_length_mean"] <= 15
-    torch.testing.assert_close(pol.state_dict()["heads.heads.0.weight"],
-                               algo.weights()["heads.heads.0.weight"])
+    torch.testing.assert_close(
+        pol.state_dict()["heads.heads.0.weight"], algo.weights()["heads.heads.0.weight"]
+    )
 
 
 def test_staggered_envs_end_their_first_episodes_spread_over_time():
     # penalty 0 and no catching: prey are never all caught, so only time limits end episodes
     cfg, spec, algo = _setup(["env.max_steps=12"])
-    worker = ActorWorker(make_batch_env(cfg.env, 4, 3), algo.make_policy(), epsilon=1.0,
-                         seed=1, stagger=True)
+    worker = ActorWorker(
+        make_batch_env(cfg.env, 4, 3), algo.make_policy(), epsilon=1.0, seed=1, stagger=True
+    )
     ends: dict[int, list[tuple[int, int, bool]]] = {}  # step -> (env steps, seq, terminated)
     for step in range(1, 37):
         for ep in worker.step():

@@ -17,23 +17,47 @@ from learner.replay import EpisodeReplay
 # a 5x5 HO-PP with 3 agents and 2 prey, 20 steps
 HOPP3 = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=20"]
 # tiny HO-PP with 4 agents and a 16-episode replay
-TINY = ["env.grid_size=5", "env.n_agents=4", "env.n_prey=2", "env.max_steps=20",
-        "replay.q_episodes=16"]
+TINY = [
+    "env.grid_size=5",
+    "env.n_agents=4",
+    "env.n_prey=2",
+    "env.max_steps=20",
+    "replay.q_episodes=16",
+]
 # tiny HO-PP with 3 agents and a 16-episode replay
 TINY3 = [*HOPP3, "replay.q_episodes=16"]
 # a short local training run: 2000 env steps, two evaluations
-TRAIN = ["run.mode=local", "run.envs_per_actor=4", "eval.every_env_steps=1000",
-         "eval.episodes=2", "run.progress=false", "run.total_env_steps=2000", "metrics.port=0"]
+TRAIN = [
+    "run.mode=local",
+    "run.envs_per_actor=4",
+    "eval.every_env_steps=1000",
+    "eval.episodes=2",
+    "run.progress=false",
+    "run.total_env_steps=2000",
+    "metrics.port=0",
+]
 LOCAL_HOPP = [*HOPP3, *TRAIN]
 # local runs of the one-step three-agent matrix game (see matrix_game)
-MATRIX_RUN = ["run.mode=local", "env.name=matrix", "run.envs_per_actor=16", "eval.episodes=4",
-              "replay.q_episodes=500", "run.progress=false", "metrics.port=0"]
+MATRIX_RUN = [
+    "run.mode=local",
+    "env.name=matrix",
+    "run.envs_per_actor=16",
+    "eval.episodes=4",
+    "replay.q_episodes=500",
+    "run.progress=false",
+    "metrics.port=0",
+]
 
 
 def matrix_game(steps: int, anneal: int, *extra: str) -> list[str]:
     """Overrides for a local matrix-game run of `steps` env steps, evaluated every steps/2."""
-    return [*MATRIX_RUN, f"run.total_env_steps={steps}", f"eval.every_env_steps={steps // 2}",
-            f"algo.epsilon_anneal_steps={anneal}", *extra]
+    return [
+        *MATRIX_RUN,
+        f"run.total_env_steps={steps}",
+        f"eval.every_env_steps={steps // 2}",
+        f"algo.epsilon_anneal_steps={anneal}",
+        *extra,
+    ]
 
 
 MATRIX = matrix_game(400, 300)
@@ -41,8 +65,9 @@ MATRIX = matrix_game(400, 300)
 
 def random_batch(cfg, algo, n: int = 8, seed: int = 0, store_logp: bool = False):
     """n random-policy episodes (epsilon 1) of cfg's env, acted on by algo's policy, as a batch."""
-    worker = ActorWorker(make_batch_env(cfg.env, n, seed), algo.make_policy(), epsilon=1.0,
-                         seed=seed)
+    worker = ActorWorker(
+        make_batch_env(cfg.env, n, seed), algo.make_policy(), epsilon=1.0, seed=seed
+    )
     replay = EpisodeReplay(2 * n, env_spec(cfg), algo.n_factors, store_logp=store_logp)
     while len(replay) < n:
         for ep in worker.step():
@@ -70,8 +95,7 @@ def losses_go_down(cfg, steps: int = 60):
 
 def train_tiny_hopp(tmp_path, name, *extra):
     """A short local run of algorithm `name` on tiny HO-PP trains, evaluates, logs finite losses."""
-    cfg = C.load_config(None, LOCAL_HOPP + [f"algo.name={name}", f"run.dir={tmp_path}",
-                                            *extra])
+    cfg = C.load_config(None, LOCAL_HOPP + [f"algo.name={name}", f"run.dir={tmp_path}", *extra])
     train_local(cfg)
     lines = read_jsonl(tmp_path / "metrics.jsonl")
     assert lines[-1]["env_steps"] >= 2000 and lines[-1]["updates"] > 0

@@ -46,6 +46,7 @@ def _reference_zeta(heads, h, avail):
     for g in range(G):
         for i in range(N):
             for j in range(i + 1, N):
+
                 def table(a, b, g=g):
                     cp = signed_root(lin(torch.cat([h[g, a], h[g, b]])).reshape(2, K, A), 2)
                     return torch.einsum("ru,rv->uv", cp[0], cp[1])
@@ -59,8 +60,10 @@ def _reference_zeta(heads, h, avail):
 @pytest.mark.parametrize("fraction", [0.3, 0.6])
 def test_keeps_the_configured_number_of_highest_variance_edges(fraction):
     N = 5
-    cfg = C.load_config(None, TINY + ["algo.name=casec", f"env.n_agents={N}",
-                                      f"algo.casec_edge_fraction={fraction}"])
+    cfg = C.load_config(
+        None,
+        TINY + ["algo.name=casec", f"env.n_agents={N}", f"algo.casec_edge_fraction={fraction}"],
+    )
     torch.manual_seed(1)
     pol = build(cfg, env_spec(cfg)).make_policy()
     with torch.no_grad():
@@ -78,8 +81,9 @@ def test_keeps_the_configured_number_of_highest_variance_edges(fraction):
     for g in range(6):
         chosen = {tuple(np.flatnonzero(out.adjacency[g, :, c])) for c in range(M)}
         assert len(chosen) == M  # distinct edges
-        ranked = sorted(((i, j) for (gg, i, j) in zeta if gg == g),
-                        key=lambda e: -zeta[g, e[0], e[1]])
+        ranked = sorted(
+            ((i, j) for (gg, i, j) in zeta if gg == g), key=lambda e: -zeta[g, e[0], e[1]]
+        )
         assert chosen == set(ranked[:M])
         kept = min(zeta[g, i, j] for i, j in chosen)
         dropped = max(zeta[g, i, j] for i, j in ranked[M:]) if ranked[M:] else -1.0

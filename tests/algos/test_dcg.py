@@ -69,8 +69,16 @@ def test_dcg_equals_ddfg_on_the_full_graph_with_dcg_scaling():
     for algo in (dcg, ddfg):
         pol = algo.make_policy()
         pol.heads.symmetric = True  # ddfg's policy is built fresh: switch it on there too
-        outs.append(pol.act(obs, state, avail, np.array(env.alive()), torch.full((8, 4), -1),
-                            pol.initial_state(8)))
+        outs.append(
+            pol.act(
+                obs,
+                state,
+                avail,
+                np.array(env.alive()),
+                torch.full((8, 4), -1),
+                pol.initial_state(8),
+            )
+        )
     assert torch.equal(outs[0].actions, outs[1].actions)
     assert torch.equal(outs[0].adjacency, outs[1].adjacency)
     # and train alike: the same TD loss, step after step

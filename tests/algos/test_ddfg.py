@@ -19,8 +19,7 @@ def test_relative_overgeneralisation_needs_a_third_order_factor(tmp_path):
     with Dmax 3 finds it; the same code without sampled factors (VDN) settles for 'safe'."""
     results = {}
     for gp in ("learned", "none"):
-        cfg = C.load_config(None, RO_GAME + [f"algo.graph_policy={gp}",
-                                            f"run.dir={tmp_path / gp}"])
+        cfg = C.load_config(None, RO_GAME + [f"algo.graph_policy={gp}", f"run.dir={tmp_path / gp}"])
         results[gp] = train_local(cfg)["test_return_mean"]
     assert results["learned"] == pytest.approx(5.0)
     assert greedy_joint_action(tmp_path / "learned") == (0, 0, 0)
@@ -83,8 +82,9 @@ def test_v_shared_rnn_lets_the_v_loss_train_the_rnn_and_the_default_does_not():
         before = [p.detach().clone() for p in algo.net.rnn.parameters()]
         stats = algo.update(batch)
         assert stats["loss_v"] > 0
-        moved[shared] = any(not torch.equal(a, b)
-                            for a, b in zip(before, algo.net.rnn.parameters()))
+        moved[shared] = any(
+            not torch.equal(a, b) for a, b in zip(before, algo.net.rnn.parameters())
+        )
         assert (algo.v_opt is None) == shared  # shared: one optimiser for Q and V
     assert moved == {False: False, True: True}
 

@@ -33,8 +33,10 @@ def expected_actor_q(algo: MADDPG, batch) -> float:
     B, T, N = actions.shape
     A = algo.spec.n_actions
     with torch.no_grad():
-        probs = torch.softmax(masked_logits(algo.actor.logits(batch["obs"], actions)[:, :T],
-                                            batch["avail"][:, :T]), -1)  # [B, T, N, A]
+        probs = torch.softmax(
+            masked_logits(algo.actor.logits(batch["obs"], actions)[:, :T], batch["avail"][:, :T]),
+            -1,
+        )  # [B, T, N, A]
         taken = torch.nn.functional.one_hot(actions, A).float()
         total = torch.zeros(B, T, N)
         for i in range(N):
@@ -159,8 +161,10 @@ def test_soft_target_update_moves_the_targets_by_tau():
     old_c = [p.clone() for p in algo.target_critic.parameters()]
     algo.update(batch)  # the gradient step, then the soft update on the new online weights
     moved = 0.0
-    for online, target, old in ((algo.actor, algo.target_actor, old_a),
-                                (algo.critic, algo.target_critic, old_c)):
+    for online, target, old in (
+        (algo.actor, algo.target_actor, old_a),
+        (algo.critic, algo.target_critic, old_c),
+    ):
         for p, pt, p0 in zip(online.parameters(), target.parameters(), old):
             assert torch.allclose(pt, p0 + tau * (p - p0), atol=1e-6)
             moved += float((pt - p0).abs().sum())
@@ -182,8 +186,10 @@ def test_checkpoint_round_trip_and_published_weights():
     assert other.steps == algo.steps
     with torch.no_grad():
         for net in ("actor", "target_actor"):
-            assert torch.equal(getattr(algo, net).logits(batch["obs"], batch["actions"]),
-                               getattr(other, net).logits(batch["obs"], batch["actions"]))
+            assert torch.equal(
+                getattr(algo, net).logits(batch["obs"], batch["actions"]),
+                getattr(other, net).logits(batch["obs"], batch["actions"]),
+            )
         joint = torch.nn.functional.one_hot(batch["actions"], algo.spec.n_actions).float()
         s = batch["state"][:, :-1]
         for net in ("critic", "target_critic"):
@@ -202,8 +208,14 @@ def test_checkpoint_round_trip_and_published_weights():
     spec = algo.spec
     B = 16
     obs, avail, prev = _random_inputs(pol, B, spec.n_agents, spec.n_actions, spec.obs_dim, 7)
-    args = (obs, torch.zeros(B, spec.state_dim), avail,
-            torch.ones(B, spec.n_agents, dtype=torch.bool), prev, pol.initial_state(B))
+    args = (
+        obs,
+        torch.zeros(B, spec.state_dim),
+        avail,
+        torch.ones(B, spec.n_agents, dtype=torch.bool),
+        prev,
+        pol.initial_state(B),
+    )
     for eps in (0.0, 0.3):
         a = ref.act(*args, epsilon=eps, generator=torch.Generator().manual_seed(2))
         b = pol.act(*args, epsilon=eps, generator=torch.Generator().manual_seed(2))
@@ -219,8 +231,9 @@ def test_trains_a_tiny_hopp_locally(tmp_path):
     end = lines[-1]
     assert end["env_steps"] >= 2000 and end["updates"] > 0
     trained = [r for r in lines if "loss_q" in r]
-    assert trained and all(np.isfinite(r["loss_q"]) and np.isfinite(r["loss_actor"])
-                           for r in trained)
+    assert trained and all(
+        np.isfinite(r["loss_q"]) and np.isfinite(r["loss_actor"]) for r in trained
+    )
     assert (run / "checkpoints" / "latest.pt").exists()
 
 

@@ -41,8 +41,12 @@ def randomise(module: torch.nn.Module, seed: int, std: float = 1.0) -> None:
 
 def act_sequence(policy, batch, b: int = 0):
     """Greedy actions and hidden states of ``policy`` along episode b's stored observations."""
-    obs, state, avail = batch["obs"][b:b + 1], batch["state"][b:b + 1], batch["avail"][b:b + 1]
-    actions = batch["actions"][b:b + 1]
+    obs, state, avail = (
+        batch["obs"][b : b + 1],
+        batch["state"][b : b + 1],
+        batch["avail"][b : b + 1],
+    )
+    actions = batch["actions"][b : b + 1]
     T = int(batch["lengths"][b])
     hidden = policy.initial_state(1)
     prev = torch.full((1, obs.shape[2]), -1, dtype=torch.long)
@@ -90,8 +94,16 @@ def test_policy_contract():
     assert out.logp.shape == (5, 0)
     av = torch.as_tensor(avail, dtype=torch.bool)
     assert av.gather(-1, out.actions.unsqueeze(-1)).all()  # greedy never picks unavailable
-    rnd = pol.act(obs, state, avail, env.alive(), torch.full((5, 3), -1), pol.initial_state(5),
-                  epsilon=1.0, generator=torch.Generator().manual_seed(1))
+    rnd = pol.act(
+        obs,
+        state,
+        avail,
+        env.alive(),
+        torch.full((5, 3), -1),
+        pol.initial_state(5),
+        epsilon=1.0,
+        generator=torch.Generator().manual_seed(1),
+    )
     assert av.gather(-1, rnd.actions.unsqueeze(-1)).all()
 
 
@@ -144,9 +156,13 @@ def test_qplex_greedy_joint_action_is_the_per_agent_argmax(seed):
     u = joint.unsqueeze(0).expand(G, J, N)
     ok = avail.unsqueeze(1).expand(G, J, N, A).gather(-1, u.unsqueeze(-1)).squeeze(-1).all(-1)
     with torch.no_grad():
-        q_all = QPLEX.q_tot(mixer, q.unsqueeze(1).expand(G, J, N, A), u,
-                            avail.unsqueeze(1).expand(G, J, N, A),
-                            state.unsqueeze(1).expand(G, J, S))
+        q_all = QPLEX.q_tot(
+            mixer,
+            q.unsqueeze(1).expand(G, J, N, A),
+            u,
+            avail.unsqueeze(1).expand(G, J, N, A),
+            state.unsqueeze(1).expand(G, J, S),
+        )
         q_greedy = QPLEX.q_tot(mixer, q, greedy, avail, state)
     best = torch.where(ok, q_all, float("-inf")).amax(-1)
     assert torch.allclose(q_greedy, best, atol=1e-5, rtol=1e-6)
@@ -178,9 +194,13 @@ def test_qplex_algorithm_q_tot_is_maximised_by_its_actors_choice():
     u = joint.unsqueeze(0).expand(G, J, N)
     ok = avail.unsqueeze(1).expand(G, J, N, A).gather(-1, u.unsqueeze(-1)).squeeze(-1).all(-1)
     with torch.no_grad():
-        q_all = QPLEX.q_tot(algo.mixer, q.unsqueeze(1).expand(G, J, N, A), u,
-                            avail.unsqueeze(1).expand(G, J, N, A),
-                            state.unsqueeze(1).expand(G, J, state.shape[-1]))
+        q_all = QPLEX.q_tot(
+            algo.mixer,
+            q.unsqueeze(1).expand(G, J, N, A),
+            u,
+            avail.unsqueeze(1).expand(G, J, N, A),
+            state.unsqueeze(1).expand(G, J, state.shape[-1]),
+        )
         q_greedy = QPLEX.q_tot(algo.mixer, q, greedy, avail, state)
     best = torch.where(ok, q_all, float("-inf")).amax(-1)
     assert torch.allclose(q_greedy, best, atol=1e-5)
@@ -200,8 +220,9 @@ def _ddfg_q_tot(ddfg, batch) -> torch.Tensor:
     with torch.no_grad():
         h = ddfg.net.rnn(obs, prev_actions(actions))
         adj = batch["adjacency"].reshape(B * T1, N, -1)
-        f = build_factors(ddfg.net.heads, h.reshape(B * T1, N, -1), adj, max_order=1,
-                          scaling=ddfg.net.scaling)
+        f = build_factors(
+            ddfg.net.heads, h.reshape(B * T1, N, -1), adj, max_order=1, scaling=ddfg.net.scaling
+        )
         taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1)
         return f.value_at(taken.reshape(B * T1, N)).reshape(B, T1)[:, :-1]
 
@@ -211,8 +232,9 @@ def test_vdn_equals_ddfg_without_sampled_factors():
     gradients and optimiser agree too). With qtot_scaling=sum DDFG(none) is VDN exactly;
     with mean it is VDN whose head is divided by N."""
     cfg_v = tiny("vdn", "algo.lr_q=0.001")
-    cfg_d = C.load_config(None, TINY_HOPP + ["algo.graph_policy=none", "algo.qtot_scaling=sum",
-                                             "algo.lr_q=0.001"])
+    cfg_d = C.load_config(
+        None, TINY_HOPP + ["algo.graph_policy=none", "algo.qtot_scaling=sum", "algo.lr_q=0.001"]
+    )
     spec = env_spec(cfg_v)
     torch.manual_seed(0)
     vdn = build(cfg_v, spec)

@@ -27,8 +27,9 @@ from tests.algos.helpers import (
 def _acting(graph: str, n_agents=4, seed=0):
     """A sopcg policy with sizeable payoffs, its hidden states on fresh observations and
     what it does there (epsilon 0)."""
-    cfg = C.load_config(None, TINY + ["algo.name=sopcg", f"algo.sopcg_graph={graph}",
-                                      f"env.n_agents={n_agents}"])
+    cfg = C.load_config(
+        None, TINY + ["algo.name=sopcg", f"algo.sopcg_graph={graph}", f"env.n_agents={n_agents}"]
+    )
     torch.manual_seed(seed)
     algo = build(cfg, env_spec(cfg))
     pol = algo.make_policy()
@@ -73,8 +74,9 @@ def test_the_graph_is_a_maximum_spanning_tree_and_the_action_its_exact_argmax():
         assert got == sorted(tuple(e) for e in want[g].tolist())
         # the tree's payoff weight is the best over all spanning trees of the complete graph
         w = {e: float(weights[g, e[0], e[1]]) for e in pairs}
-        best = max(sum(w[e] for e in t) for t in itertools.combinations(pairs, N - 1)
-                   if _connected(t, N))
+        best = max(
+            sum(w[e] for e in t) for t in itertools.combinations(pairs, N - 1) if _connected(t, N)
+        )
         assert sum(w[e] for e in got) == pytest.approx(best, rel=1e-5)
     best, f = _best_joint_value(pol, h, out.adjacency, avail)
     assert avail.gather(2, out.actions.unsqueeze(-1)).all()
@@ -146,8 +148,10 @@ def test_stored_graph_is_what_the_target_uses():
     chain = torch.zeros_like(batch["adjacency"][0, 0])
     for c in range(chain.shape[1]):
         chain[c, c] = chain[c + 1, c] = True
-    other = dict(batch, adjacency=torch.where(batch["adjacency"].any(-2, keepdim=True),
-                                              chain, batch["adjacency"]))
+    other = dict(
+        batch,
+        adjacency=torch.where(batch["adjacency"].any(-2, keepdim=True), chain, batch["adjacency"]),
+    )
     b = algo.update(other)["loss_q"]
     assert a != pytest.approx(b)
 

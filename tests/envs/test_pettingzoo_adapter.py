@@ -33,20 +33,34 @@ class TinyEnv(ParallelEnv):
 
     metadata = {"name": "tiny_v0"}
 
-    def __init__(self, length=6, b_leaves=2, has_state=True, team=1.0, bonus=0.0,
-                 b_action_space=None, no_agents=False):
+    def __init__(
+        self,
+        length=6,
+        b_leaves=2,
+        has_state=True,
+        team=1.0,
+        bonus=0.0,
+        b_action_space=None,
+        no_agents=False,
+    ):
         self.possible_agents = ["a", "b", "c"]
         self.length, self.b_leaves, self.has_state = length, b_leaves, has_state
         self.team, self.bonus, self.no_agents = team, bonus, no_agents
         self._obs_spaces = {
-            "a": spaces.Dict({"observation": spaces.Box(-1, 1, (2, 3)),
-                              "action_mask": spaces.Box(0, 1, (4,), np.int8)}),
+            "a": spaces.Dict(
+                {
+                    "observation": spaces.Box(-1, 1, (2, 3)),
+                    "action_mask": spaces.Box(0, 1, (4,), np.int8),
+                }
+            ),
             "b": spaces.Box(-1, 1, (5,)),
             "c": spaces.Dict({"pos": spaces.Box(-1, 1, (2,)), "flag": spaces.Discrete(3)}),
         }
-        self._act_spaces = {"a": spaces.Discrete(4),
-                            "b": b_action_space or spaces.Discrete(2),
-                            "c": spaces.Discrete(3)}
+        self._act_spaces = {
+            "a": spaces.Discrete(4),
+            "b": b_action_space or spaces.Discrete(2),
+            "c": spaces.Discrete(3),
+        }
         self.rng = np.random.default_rng()
         self.agents = []
         self.t = self.resets = 0
@@ -60,8 +74,10 @@ class TinyEnv(ParallelEnv):
     def _obs(self):
         mask_a = np.array([1, 1, self.t % 2 == 0, 1], np.int8)
         o = {
-            "a": {"observation": self.rng.uniform(-1, 1, (2, 3)).astype(np.float32),
-                  "action_mask": mask_a},
+            "a": {
+                "observation": self.rng.uniform(-1, 1, (2, 3)).astype(np.float32),
+                "action_mask": mask_a,
+            },
             "b": self.rng.uniform(-1, 1, 5).astype(np.float32),
             "c": {"pos": self.rng.uniform(-1, 1, 2).astype(np.float32), "flag": self.t % 3},
         }
@@ -246,24 +262,38 @@ def test_unavailable_or_bad_actions_are_refused():
 
 
 def test_registry_builds_it_from_env_factory():
-    cfg = load_config(None, ["env.name=pettingzoo", f"env.factory={FACTORY}",
-                             "env.max_steps=3", "env.kwargs={length: 9, has_state: false, "
-                             "adapter: {team_reward: sum}}"])
+    cfg = load_config(
+        None,
+        [
+            "env.name=pettingzoo",
+            f"env.factory={FACTORY}",
+            "env.max_steps=3",
+            "env.kwargs={length: 9, has_state: false, adapter: {team_reward: sum}}",
+        ],
+    )
     env = make_batch_env(cfg.env, 2, 0)
     assert env.episode_limit == 3 and env.team_reward == "sum" and env.state_dim == 18
     with pytest.raises(ValueError, match="bad env.kwargs"):
-        make_batch_env(load_config(None, ["env.name=pettingzoo", f"env.factory={FACTORY}",
-                                          "env.kwargs={nope: 1}"]).env, 1, 0)
+        make_batch_env(
+            load_config(
+                None, ["env.name=pettingzoo", f"env.factory={FACTORY}", "env.kwargs={nope: 1}"]
+            ).env,
+            1,
+            0,
+        )
 
 
 # --- bad input -----------------------------------------------------------------------------
 
 
 def test_factory_that_does_not_import_names_the_module():
-    cfg = load_config(None, ["env.name=pettingzoo",
-                             "env.factory=no_such_package.envs:parallel_env"])
-    with pytest.raises(EnvAdapterError, match="cannot import module 'no_such_package.envs'.*"
-                                              "'no_such_package' is not installed"):
+    cfg = load_config(
+        None, ["env.name=pettingzoo", "env.factory=no_such_package.envs:parallel_env"]
+    )
+    with pytest.raises(
+        EnvAdapterError,
+        match="cannot import module 'no_such_package.envs'.*'no_such_package' is not installed",
+    ):
         make_batch_env(cfg.env, 1, 0)
     with pytest.raises(EnvAdapterError, match="has no attribute 'nope'"):
         load_factory("tests.envs.test_pettingzoo_adapter:nope")
@@ -301,9 +331,15 @@ def test_pursuit_through_the_factory_path():
     pytest.importorskip("pygame", reason="pettingzoo[sisl] (extra 'envs') is not installed")
     from pettingzoo.sisl.pursuit import pursuit
 
-    cfg = load_config(None, ["env.name=pettingzoo",
-                             "env.factory=pettingzoo.sisl.pursuit.pursuit:parallel_env",
-                             "env.max_steps=5", "env.kwargs={max_cycles: 5, n_evaders: 5}"])
+    cfg = load_config(
+        None,
+        [
+            "env.name=pettingzoo",
+            "env.factory=pettingzoo.sisl.pursuit.pursuit:parallel_env",
+            "env.max_steps=5",
+            "env.kwargs={max_cycles: 5, n_evaders: 5}",
+        ],
+    )
     env = make_batch_env(cfg.env, 2, 3)
     assert (env.n_agents, env.n_actions, env.obs_dim, env.state_dim) == (8, 5, 147, 768)
     obs, state, avail = env.reset()
@@ -322,8 +358,7 @@ def test_known_state_dim_skips_the_probe_reset():
     assert all(e.resets == 0 for e in env.envs)  # nothing reset (SMAC: no game started)
     _, state, _ = env.reset()
     np.testing.assert_allclose(state, [[0, 3, 1]] * 2)
-    empty = BatchParallelEnv(lambda: TinyEnv(no_agents=True), 1, 0, episode_limit=5,
-                             state_dim=3)
+    empty = BatchParallelEnv(lambda: TinyEnv(no_agents=True), 1, 0, episode_limit=5, state_dim=3)
     with pytest.raises(EnvAdapterError, match="no agents after reset"):
         empty.reset()
 
@@ -334,9 +369,16 @@ def test_evaluation_reports_env_episode_metrics_as_test_means():
     from ddfg.algos import build
     from ddfg.spec import EnvSpec
 
-    cfg = load_config(None, ["env.name=pettingzoo", f"env.factory={FACTORY}",
-                             "env.max_steps=6", "algo.n_factors=2",
-                             "env.kwargs={length: 4, adapter: {episode_metrics: [score]}}"])
+    cfg = load_config(
+        None,
+        [
+            "env.name=pettingzoo",
+            f"env.factory={FACTORY}",
+            "env.max_steps=6",
+            "algo.n_factors=2",
+            "env.kwargs={length: 4, adapter: {episode_metrics: [score]}}",
+        ],
+    )
     env = make_batch_env(cfg.env, 3, 0)
     policy = build(cfg, EnvSpec.of(env)).make_policy()
     res = evaluate_policy(env, policy, 3, seed=0)
@@ -349,10 +391,22 @@ def test_cli_train_with_a_bad_factory_names_it_and_leaves_no_run_dir(tmp_path):
     import sys
 
     run_dir = tmp_path / "run"
-    p = subprocess.run([sys.executable, "-m", "ddfg.cli", "train", "run.mode=local",
-                        "env.name=pettingzoo", "env.factory=no_such_package.envs:parallel_env",
-                        f"run.dir={run_dir}", "run.progress=false"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ddfg.cli",
+            "train",
+            "run.mode=local",
+            "env.name=pettingzoo",
+            "env.factory=no_such_package.envs:parallel_env",
+            f"run.dir={run_dir}",
+            "run.progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode != 0
     assert "no_such_package" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not run_dir.exists()

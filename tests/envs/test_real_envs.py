@@ -96,11 +96,17 @@ def test_lbf_masks_are_its_valid_moves_and_timeouts_truncate():
 
 def test_gym_tuple_env_through_the_pettingzoo_factory():
     needs("rware")
-    cfg = load_config(None, ["env.name=pettingzoo", "env.factory=rware.warehouse:Warehouse",
-                             "env.max_steps=4",
-                             "env.kwargs={column_height: 8, shelf_rows: 1, shelf_columns: 3, "
-                             "n_agents: 2, msg_bits: 0, sensor_range: 1, request_queue_size: 2, "
-                             "max_inactivity_steps: null, max_steps: 4, reward_type: 1}"])
+    cfg = load_config(
+        None,
+        [
+            "env.name=pettingzoo",
+            "env.factory=rware.warehouse:Warehouse",
+            "env.max_steps=4",
+            "env.kwargs={column_height: 8, shelf_rows: 1, shelf_columns: 3, "
+            "n_agents: 2, msg_bits: 0, sensor_range: 1, request_queue_size: 2, "
+            "max_inactivity_steps: null, max_steps: 4, reward_type: 1}",
+        ],
+    )
     env = make_batch_env(cfg.env, 2, 0)
     assert env.team_reward == "sum"  # individual delivery rewards add up to the team's
     named = make_batch_env(load_config(None, ["env.name=rware", "env.max_steps=4"]).env, 2, 0)
@@ -110,10 +116,20 @@ def test_gym_tuple_env_through_the_pettingzoo_factory():
     assert trunc.all() and not term.any()
 
 
-TRAIN = ["run.mode=local", "run.progress=false", "run.envs_per_actor=4", "metrics.port=0",
-         "eval.episodes=2", "checkpoint.every_s=600", "algo.n_factors=3",
-         "replay.batch_episodes=4", "replay.update_every_episodes=4",
-         "replay.updates_per_round=1", "algo.ppo_epochs=2", "algo.hidden_dim=32"]
+TRAIN = [
+    "run.mode=local",
+    "run.progress=false",
+    "run.envs_per_actor=4",
+    "metrics.port=0",
+    "eval.episodes=2",
+    "checkpoint.every_s=600",
+    "algo.n_factors=3",
+    "replay.batch_episodes=4",
+    "replay.update_every_episodes=4",
+    "replay.updates_per_round=1",
+    "algo.ppo_epochs=2",
+    "algo.hidden_dim=32",
+]
 RUNS = {  # env.name -> extra overrides (short episodes so several finish)
     "pursuit": ["env.max_steps=25", "run.total_env_steps=1000", "eval.every_env_steps=1000"],
     "mpe_spread": ["run.total_env_steps=2000", "eval.every_env_steps=1000"],
@@ -153,8 +169,9 @@ def test_missing_package_is_named():
         "    except ValueError as e:\n"
         "        print(e)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, check=True).stdout.splitlines()
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    ).stdout.splitlines()
     assert len(out) == 2, out
     assert "env.name=pursuit" in out[0] and "pygame" in out[0] and "ddfg[envs]" in out[0]
     assert "env.name=lbf" in out[1] and "lbforaging" in out[1]

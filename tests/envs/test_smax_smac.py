@@ -45,8 +45,7 @@ def smax(seed=0):
 def test_smax_maps_of_the_paper():
     from ddfg.envs.smax import scenario
 
-    for name, (allies, enemies) in {"3s5z": (8, 8), "5m_vs_6m": (5, 6),
-                                    "8m_vs_9m": (8, 9)}.items():
+    for name, (allies, enemies) in {"3s5z": (8, 8), "5m_vs_6m": (5, 6), "8m_vs_9m": (8, 9)}.items():
         sc = scenario(name)
         assert (sc.num_allies, sc.num_enemies) == (allies, enemies)
     with pytest.raises(ValueError, match="colossus"):
@@ -113,12 +112,26 @@ def test_smax_short_ddfg_training_run(tmp_path):
     from ddfg.runner import train_local
     from learner.metrics import read_jsonl
 
-    cfg = load_config(None, [
-        "run.mode=local", "run.progress=false", "run.envs_per_actor=4", "metrics.port=0",
-        "env.name=smax", "env.kwargs={map_name: 3m}", "env.max_steps=20",
-        "run.total_env_steps=1000", "eval.every_env_steps=1000", "eval.episodes=4",
-        "algo.n_factors=1", "replay.batch_episodes=4", "replay.updates_per_round=1",
-        "algo.ppo_epochs=2", f"run.dir={tmp_path}"])
+    cfg = load_config(
+        None,
+        [
+            "run.mode=local",
+            "run.progress=false",
+            "run.envs_per_actor=4",
+            "metrics.port=0",
+            "env.name=smax",
+            "env.kwargs={map_name: 3m}",
+            "env.max_steps=20",
+            "run.total_env_steps=1000",
+            "eval.every_env_steps=1000",
+            "eval.episodes=4",
+            "algo.n_factors=1",
+            "replay.batch_episodes=4",
+            "replay.updates_per_round=1",
+            "algo.ppo_epochs=2",
+            f"run.dir={tmp_path}",
+        ],
+    )
     res = train_local(cfg)
     assert math.isfinite(res["test_return_mean"])
     end = read_jsonl(tmp_path / "metrics.jsonl")[-1]

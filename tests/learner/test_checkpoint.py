@@ -92,8 +92,11 @@ def test_corrupt_file_names_the_path(tmp_path, damage):
     assert str(path) in str(ei.value)
 
 
-@pytest.mark.parametrize("obj", [{"step": 1, "model": {}}, [1, 2, 3], torch.zeros(3)],
-                         ids=["no-format", "list", "tensor"])
+@pytest.mark.parametrize(
+    "obj",
+    [{"step": 1, "model": {}}, [1, 2, 3], torch.zeros(3)],
+    ids=["no-format", "list", "tensor"],
+)
 def test_not_a_ddfg_checkpoint(tmp_path, obj):
     path = tmp_path / "other.pt"
     torch.save(obj, path)
@@ -192,8 +195,14 @@ def test_sigkill_mid_write_never_corrupts_target(tmp_path):
     path = tmp_path / "latest.pt"
     save_atomic(sample_obj(1), path)
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED_WRITER, str(path)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         assert line.strip() == "HALF", proc.stderr.read()

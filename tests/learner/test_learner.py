@@ -13,16 +13,24 @@ from ddfg.envs.registry import make_batch_env
 from ddfg.runner import env_spec
 from learner.learner import Learner
 
-TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15",
-        "algo.n_factors=3", "replay.q_episodes=32", "replay.batch_episodes=4",
-        "replay.update_every_episodes=4", "replay.updates_per_round=3", "algo.lr_graph=1e-2",
-        "algo.graph_policy=learned"]
+TINY = [
+    "env.grid_size=5",
+    "env.n_agents=3",
+    "env.n_prey=2",
+    "env.max_steps=15",
+    "algo.n_factors=3",
+    "replay.q_episodes=32",
+    "replay.batch_episodes=4",
+    "replay.update_every_episodes=4",
+    "replay.updates_per_round=3",
+    "algo.lr_graph=1e-2",
+    "algo.graph_policy=learned",
+]
 
 
 def _learner(overlap: bool = True, *extra: str, episodes: int = 8) -> Learner:
     """A learner of TINY (+ ``extra``) that holds ``episodes`` random-policy episodes."""
-    cfg = C.load_config(None, TINY + [f"algo.overlap_graph_update={str(overlap).lower()}",
-                                      *extra])
+    cfg = C.load_config(None, TINY + [f"algo.overlap_graph_update={str(overlap).lower()}", *extra])
     lr = Learner(cfg, env_spec(cfg))
     worker = ActorWorker(make_batch_env(cfg.env, 8, 0), lr.algo.make_policy(), epsilon=1.0)
     while lr.episodes < episodes:
@@ -52,8 +60,10 @@ def test_the_concurrent_graph_update_equals_the_sequential_one_on_the_round_star
     for a, b in zip(_params(lr.algo.net), _params(ref.algo.net)):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     # and the graph policy did train
-    assert any(not torch.equal(a, b) for a, b in
-               zip(_params(lr.algo.net.graph), _params(_learner(True).algo.net.graph)))
+    assert any(
+        not torch.equal(a, b)
+        for a, b in zip(_params(lr.algo.net.graph), _params(_learner(True).algo.net.graph))
+    )
 
 
 def test_without_overlap_the_graph_update_reads_the_updated_q_net():
@@ -76,8 +86,7 @@ def test_no_update_before_the_warmup_episodes_are_in_the_q_replay():
     for warmup, first_ready in ((0, 4), (12, 16)):
         cfg = C.load_config(None, TINY + [f"replay.warmup_episodes={warmup}"])
         lr = Learner(cfg, env_spec(cfg))
-        worker = ActorWorker(make_batch_env(cfg.env, 1, 0), lr.algo.make_policy(),
-                             epsilon=1.0)
+        worker = ActorWorker(make_batch_env(cfg.env, 1, 0), lr.algo.make_policy(), epsilon=1.0)
         ready_at = None
         while ready_at is None:
             for ep in worker.step():
@@ -99,8 +108,9 @@ def test_the_graph_policy_trains_only_from_graph_train_start():
         lr = _learner(True, f"algo.graph_train_start={start}")
         before = _params(lr.algo.net.graph)
         lr.train_round()
-        moved[start] = any(not torch.equal(a, b)
-                           for a, b in zip(before, _params(lr.algo.net.graph)))
+        moved[start] = any(
+            not torch.equal(a, b) for a, b in zip(before, _params(lr.algo.net.graph))
+        )
         assert ("graph_entropy" in lr.last_stats) == (start == 0)
     assert moved == {0: True, 10**9: False}
 

@@ -15,11 +15,25 @@ N, A, O, S, L, M = 3, 5, 4, 6, 10, 5
 
 
 def specs(n_agents=N, n_factors=M, obs_dtype="uint8", state_dtype="float32", limit=L):
-    env = EnvSpec(n_agents=n_agents, n_actions=A, obs_dim=O, state_dim=S, episode_limit=limit,
-                  obs_dtype=obs_dtype, state_dtype=state_dtype)
-    ep = EpisodeSpec(n_agents=n_agents, n_actions=A, obs_dim=O, state_dim=S,
-                     n_factors=n_factors, obs_dtype=obs_dtype, state_dtype=state_dtype,
-                     max_steps=limit)
+    env = EnvSpec(
+        n_agents=n_agents,
+        n_actions=A,
+        obs_dim=O,
+        state_dim=S,
+        episode_limit=limit,
+        obs_dtype=obs_dtype,
+        state_dtype=state_dtype,
+    )
+    ep = EpisodeSpec(
+        n_agents=n_agents,
+        n_actions=A,
+        obs_dim=O,
+        state_dim=S,
+        n_factors=n_factors,
+        obs_dtype=obs_dtype,
+        state_dtype=state_dtype,
+        max_steps=limit,
+    )
     return env, ep
 
 
@@ -28,8 +42,11 @@ def episodes(ep_spec, count, seed=0, max_order=3):
     out = []
     for k in range(count):
         T = int(rng.integers(1, ep_spec.max_steps + 1))
-        out.append(random_episode(ep_spec, T, rng=seed * 1000 + k, seq=k, weights_version=k,
-                                  max_order=max_order))
+        out.append(
+            random_episode(
+                ep_spec, T, rng=seed * 1000 + k, seq=k, weights_version=k, max_order=max_order
+            )
+        )
     return out
 
 
@@ -194,8 +211,9 @@ def test_reward_normalisation_scale_is_inverse_std_of_all_inserted():
     assert rb.reward_scale() == pytest.approx(1.0 / all_r.std(ddof=1), rel=1e-9)
     assert plain.reward_scale() == 1.0
     batch, raw = rb.latest(), plain.latest()
-    np.testing.assert_allclose(batch["rewards"].numpy(),
-                               raw["rewards"].numpy() * rb.reward_scale(), rtol=1e-6)
+    np.testing.assert_allclose(
+        batch["rewards"].numpy(), raw["rewards"].numpy() * rb.reward_scale(), rtol=1e-6
+    )
 
 
 def test_reward_normalisation_constant_rewards_keep_scale_one():
@@ -286,9 +304,12 @@ def test_standardise_uses_the_moments_of_the_steps_stored_now(tmp_path):
     batch = rb.latest()
     for b, e in enumerate(eps_[-3:]):
         T = e.actions.shape[0]
-        np.testing.assert_allclose(batch["rewards"][b, :T].numpy(),
-                                   (e.rewards - kept.mean()) / kept.std(), rtol=1e-5,
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            batch["rewards"][b, :T].numpy(),
+            (e.rewards - kept.mean()) / kept.std(),
+            rtol=1e-5,
+            atol=1e-6,
+        )
     # a checkpoint keeps them (and one from before the per-slot sums recomputes them)
     state = rb.state_dict()
     again = EpisodeReplay(3, env, M, reward_normalisation="standardise")

@@ -8,8 +8,16 @@ from collections.abc import Callable
 
 from protocol.validate import EpisodeSpec
 
-SPEC = EpisodeSpec(n_agents=4, n_actions=5, obs_dim=6, state_dim=7, n_factors=3,
-                   obs_dtype="uint8", state_dtype="float32", max_steps=20)
+SPEC = EpisodeSpec(
+    n_agents=4,
+    n_actions=5,
+    obs_dim=6,
+    state_dim=7,
+    n_factors=3,
+    obs_dtype="uint8",
+    state_dtype="float32",
+    max_steps=20,
+)
 
 
 def free_port() -> int:

@@ -38,7 +38,8 @@ def test_golden_bytes(kind):
     golden = (GOLDEN_DIR / f"{kind}.bin").read_bytes()
     assert encode(msg) == golden, (
         f"the schema-{SCHEMA_VERSION} encoding of {kind!r} changed: bump SCHEMA_VERSION "
-        "and regenerate with tests/protocol/make_golden.py")
+        "and regenerate with tests/protocol/make_golden.py"
+    )
     back = decode(golden)
     assert type(back) is type(msg) and back == msg
     assert back.kind == kind and back.schema == SCHEMA_VERSION
@@ -73,12 +74,16 @@ def any_array(draw):
 
 
 @settings(max_examples=150, deadline=None)
-@given(tensors=st.dictionaries(names, any_array(), max_size=5),
-       version=st.integers(0, 2**63 - 1), run=st.text(max_size=20),
-       step=st.integers(-(2**63), 2**64 - 1))
+@given(
+    tensors=st.dictionaries(names, any_array(), max_size=5),
+    version=st.integers(0, 2**63 - 1),
+    run=st.text(max_size=20),
+    step=st.integers(-(2**63), 2**64 - 1),
+)
 def test_weights_round_trip(tensors, version, run, step):
-    w = make_weights(run=run, sender="learner", version=version, learner_step=step,
-                     env_steps=0, tensors=tensors)
+    w = make_weights(
+        run=run, sender="learner", version=version, learner_step=step, env_steps=0, tensors=tensors
+    )
     data = encode(w)
     back = decode(data)
     assert back == w  # dtype, shape and values (NaN == NaN) of every tensor
@@ -89,14 +94,27 @@ def test_weights_round_trip(tensors, version, run, step):
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays=st.fixed_dictionaries({n: any_array() for n in Episode.ARRAYS}),
-       ints=st.lists(st.integers(-(2**63), 2**63 - 1), min_size=6, max_size=6),
-       ret=st.floats(allow_nan=False, allow_infinity=False), term=st.booleans())
+@given(
+    arrays=st.fixed_dictionaries({n: any_array() for n in Episode.ARRAYS}),
+    ints=st.lists(st.integers(-(2**63), 2**63 - 1), min_size=6, max_size=6),
+    ret=st.floats(allow_nan=False, allow_infinity=False),
+    term=st.booleans(),
+)
 def test_episode_round_trip_any_arrays(arrays, ints, ret, term):
     # the codec carries any whitelisted array; shapes against the spec are validate's job
-    ep = Episode(run="r", sender="actor/0", actor_id=ints[0], incarnation=ints[1],
-                 seq=ints[2], weights_version=ints[3], seed=ints[4], env_steps=ints[5],
-                 terminated=term, episode_return=ret, **arrays)
+    ep = Episode(
+        run="r",
+        sender="actor/0",
+        actor_id=ints[0],
+        incarnation=ints[1],
+        seq=ints[2],
+        weights_version=ints[3],
+        seed=ints[4],
+        env_steps=ints[5],
+        terminated=term,
+        episode_return=ret,
+        **arrays,
+    )
     back = decode(encode(ep))
     assert back == ep
 
@@ -112,13 +130,18 @@ def test_valid_episode_round_trip(T, seed):
 
 def test_big_endian_and_strided_arrays_encode_canonically():
     a = np.arange(12, dtype=">f4").reshape(3, 4)[:, ::2]
-    w = make_weights(run="r", sender="l", version=0, learner_step=0, env_steps=0,
-                     tensors={"a": a})
+    w = make_weights(run="r", sender="l", version=0, learner_step=0, env_steps=0, tensors={"a": a})
     back = decode(encode(w))
     assert back.tensors["a"].dtype == np.dtype("float32")
     np.testing.assert_array_equal(back.tensors["a"], a)
-    same = make_weights(run="r", sender="l", version=0, learner_step=0, env_steps=0,
-                        tensors={"a": np.ascontiguousarray(a, dtype="<f4")})
+    same = make_weights(
+        run="r",
+        sender="l",
+        version=0,
+        learner_step=0,
+        env_steps=0,
+        tensors={"a": np.ascontiguousarray(a, dtype="<f4")},
+    )
     assert encode(same) == encode(w) and same.hash == w.hash
 
 
@@ -137,8 +160,15 @@ def test_encode_rejects_unencodable_fields():
     with pytest.raises(ProtocolError) as e:
         encode(dataclasses.replace(ctl, run=3))
     assert e.value.reason == errors.BAD_TYPE
-    w = Weights(run="r", sender="l", version=0, learner_step=0, env_steps=0, hash="",
-                tensors={"x": np.zeros(2, dtype=np.complex64)})
+    w = Weights(
+        run="r",
+        sender="l",
+        version=0,
+        learner_step=0,
+        env_steps=0,
+        hash="",
+        tensors={"x": np.zeros(2, dtype=np.complex64)},
+    )
     with pytest.raises(ProtocolError) as e:
         encode(w)
     assert e.value.reason == errors.BAD_DTYPE
@@ -151,8 +181,17 @@ def test_encode_rejects_unencodable_fields():
 
 
 def test_decode_expect_and_run_filters():
-    data = encode(Stats(run="a", sender="actor/1", env_steps_per_s=1.0, episodes=1,
-                        mean_return=0.0, weights_version=0, queue_len=0))
+    data = encode(
+        Stats(
+            run="a",
+            sender="actor/1",
+            env_steps_per_s=1.0,
+            episodes=1,
+            mean_return=0.0,
+            weights_version=0,
+            queue_len=0,
+        )
+    )
     assert decode(data, run="a", expect=(Stats, Control)).episodes == 1
     with pytest.raises(ProtocolError) as e:
         decode(data, expect=Episode)
@@ -176,5 +215,17 @@ def test_protocol_error_reasons_are_fixed():
     with pytest.raises(ValueError):
         ProtocolError("made_up")
     assert errors.REASONS == {
-        "too_large", "not_msgpack", "schema", "kind", "missing_field", "bad_type",
-        "bad_array", "bad_dtype", "bad_shape", "non_finite", "run_id", "sequence", "spec"}
+        "too_large",
+        "not_msgpack",
+        "schema",
+        "kind",
+        "missing_field",
+        "bad_type",
+        "bad_array",
+        "bad_dtype",
+        "bad_shape",
+        "non_finite",
+        "run_id",
+        "sequence",
+        "spec",
+    }

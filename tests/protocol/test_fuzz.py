@@ -57,14 +57,24 @@ def _oracle_random(data: bytes) -> str | None:
 
 
 def _episode(rng) -> Episode:
-    return random_episode(SPEC, int(rng.integers(1, SPEC.max_steps + 1)), rng=rng, run=RUN,
-                          seq=int(rng.integers(0, 100)))
+    return random_episode(
+        SPEC,
+        int(rng.integers(1, SPEC.max_steps + 1)),
+        rng=rng,
+        run=RUN,
+        seq=int(rng.integers(0, 100)),
+    )
 
 
 def _weights(rng) -> Weights:
-    return make_weights(run=RUN, sender="learner", version=1, learner_step=2, env_steps=3,
-                        tensors={"w": rng.standard_normal((3, 4)).astype(np.float32),
-                                 "b": np.zeros(4, np.float32)})
+    return make_weights(
+        run=RUN,
+        sender="learner",
+        version=1,
+        learner_step=2,
+        env_steps=3,
+        tensors={"w": rng.standard_normal((3, 4)).astype(np.float32), "b": np.zeros(4, np.float32)},
+    )
 
 
 def _valid(rng) -> Message:
@@ -190,7 +200,8 @@ def forbidden_dtype(rng):
         obj = _raw(_weights(rng))
         arrays = list(obj["tensors"].values())
     arrays[0]["dtype"] = ["object", "complex64", ">f4", "<f4", "O", "float128", 3][
-        int(rng.integers(0, 7))]
+        int(rng.integers(0, 7))
+    ]
     return _pack(obj), errors.BAD_DTYPE
 
 
@@ -198,8 +209,7 @@ def non_finite(rng):
     ep = _episode(rng)
     name = str(rng.choice(["rewards", "graph_logp", "state"]))  # state is float32 in SPEC
     a = getattr(ep, name)
-    a.reshape(-1)[int(rng.integers(0, a.size))] = [np.nan, np.inf, -np.inf][
-        int(rng.integers(0, 3))]
+    a.reshape(-1)[int(rng.integers(0, a.size))] = [np.nan, np.inf, -np.inf][int(rng.integers(0, 3))]
     return encode(ep), errors.NON_FINITE
 
 
@@ -258,11 +268,34 @@ def weights_tampered(rng):
     return _pack(obj), errors.BAD_ARRAY
 
 
-MAKERS = [random_bytes, random_bytes_bad_marker, truncated, trailing_garbage, bit_flip,
-          wrong_schema, unknown_field, wrong_kind, missing_field, wrong_field_type, bad_enum,
-          wrong_shape, shape_data_mismatch, malformed_shape, wrong_dtype, forbidden_dtype,
-          non_finite, non_finite_scalar, oversized, hostile_length_prefix, wrong_run,
-          replayed_seq, bad_actions, bad_graph, too_long, weights_tampered]
+MAKERS = [
+    random_bytes,
+    random_bytes_bad_marker,
+    truncated,
+    trailing_garbage,
+    bit_flip,
+    wrong_schema,
+    unknown_field,
+    wrong_kind,
+    missing_field,
+    wrong_field_type,
+    bad_enum,
+    wrong_shape,
+    shape_data_mismatch,
+    malformed_shape,
+    wrong_dtype,
+    forbidden_dtype,
+    non_finite,
+    non_finite_scalar,
+    oversized,
+    hostile_length_prefix,
+    wrong_run,
+    replayed_seq,
+    bad_actions,
+    bad_graph,
+    too_long,
+    weights_tampered,
+]
 
 
 def test_valid_inputs_pass_the_ingest_path():

@@ -101,8 +101,7 @@ def test_liveliness_history_and_changes(pair):
     actor.liveliness_token(keys.alive(RUN, "actor", 1))
     early.close()
     actor.liveliness_token(keys.alive("r2", "actor", 9))  # another run: not ours
-    assert events[1:] == [(keys.alive(RUN, "actor", 1), True),
-                          (keys.alive(RUN, "actor", 0), False)]
+    assert events[1:] == [(keys.alive(RUN, "actor", 1), True), (keys.alive(RUN, "actor", 0), False)]
     actor.close()  # closing the transport withdraws its tokens
     assert events[-1] == (keys.alive(RUN, "actor", 1), False)
 
@@ -168,18 +167,29 @@ def test_callback_may_use_the_transport(pair):
 # ---------------------------------------------------------------- key expression matching
 
 
-@pytest.mark.parametrize("ke,key,want", [
-    ("a/*/c", "a/b/c", True), ("a/*/c", "a/b/d/c", False), ("a/**/c", "a/c", True),
-    ("a/**/c", "a/b/d/c", True), ("a/**", "a", True), ("a/*", "a", False),
-    ("**", "x/y/z", True), ("a/*", "a/@v", False), ("@v/**", "@v/b", True),
-    ("a/**/b/*", "a/x/b/y", True), ("a/b", "a/b/c", False),
-])
+@pytest.mark.parametrize(
+    "ke,key,want",
+    [
+        ("a/*/c", "a/b/c", True),
+        ("a/*/c", "a/b/d/c", False),
+        ("a/**/c", "a/c", True),
+        ("a/**/c", "a/b/d/c", True),
+        ("a/**", "a", True),
+        ("a/*", "a", False),
+        ("**", "x/y/z", True),
+        ("a/*", "a/@v", False),
+        ("@v/**", "@v/b", True),
+        ("a/**/b/*", "a/x/b/y", True),
+        ("a/b", "a/b/c", False),
+    ],
+)
 def test_intersects_examples(ke, key, want):
     assert intersects(ke, key) is want and intersects(key, ke) is want
 
 
-@pytest.mark.parametrize("bad", ["", "a//b", "/a", "a/", "a*", "a/**/**", "a/**/*", "a$*b",
-                                 "a?b", "a#b"])
+@pytest.mark.parametrize(
+    "bad", ["", "a//b", "/a", "a/", "a*", "a/**/**", "a/**/*", "a$*b", "a?b", "a#b"]
+)
 def test_invalid_key_exprs(bad):
     with pytest.raises(ValueError):
         check_key_expr(bad)

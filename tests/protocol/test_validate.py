@@ -37,14 +37,15 @@ def test_valid_episodes_pass():
 
 
 def test_header_checks(ep):
-    assert reason(validate_episode, Control(run=RUN, sender="x", command="stop"), SPEC,
-                  RUN) == errors.KIND
+    assert (
+        reason(validate_episode, Control(run=RUN, sender="x", command="stop"), SPEC, RUN)
+        == errors.KIND
+    )
     assert reason(validate_episode, ep, SPEC, "other") == errors.RUN_ID
     validate_episode(dataclasses.replace(ep, run="other"), SPEC, None)  # run check skipped
     assert reason(validate_episode, dataclasses.replace(ep, schema=2), SPEC, RUN) == errors.SCHEMA
     assert reason(validate_episode, dataclasses.replace(ep, seq=-1), SPEC, RUN) == errors.SPEC
-    assert reason(validate_episode, dataclasses.replace(ep, seq=1.0), SPEC, RUN) == \
-        errors.BAD_TYPE
+    assert reason(validate_episode, dataclasses.replace(ep, seq=1.0), SPEC, RUN) == errors.BAD_TYPE
 
 
 @pytest.mark.parametrize("T", [0, SPEC.max_steps + 1])
@@ -57,18 +58,26 @@ def test_length_bounds(T):
 @pytest.mark.parametrize("name", Episode.ARRAYS)
 def test_each_array_shape_and_dtype(ep, name):
     a = getattr(ep, name)
-    assert reason(validate_episode, dataclasses.replace(ep, **{name: a[:-1]}), SPEC, RUN) == \
-        errors.BAD_SHAPE
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, **{name: a[:-1]}), SPEC, RUN)
+        == errors.BAD_SHAPE
+    )
     other = np.float64 if a.dtype != np.float64 else np.float32
-    assert reason(validate_episode, dataclasses.replace(ep, **{name: a.astype(other)}), SPEC,
-                  RUN) == errors.BAD_DTYPE
-    assert reason(validate_episode, dataclasses.replace(ep, **{name: a.tolist()}), SPEC,
-                  RUN) == errors.BAD_TYPE
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, **{name: a.astype(other)}), SPEC, RUN)
+        == errors.BAD_DTYPE
+    )
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, **{name: a.tolist()}), SPEC, RUN)
+        == errors.BAD_TYPE
+    )
 
 
 def test_T_must_agree_with_the_arrays(ep):
-    assert reason(validate_episode, dataclasses.replace(ep, env_steps=4), SPEC, RUN) == \
-        errors.BAD_SHAPE
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, env_steps=4), SPEC, RUN)
+        == errors.BAD_SHAPE
+    )
 
 
 @pytest.mark.parametrize("name", ["rewards", "graph_logp", "state"])
@@ -84,22 +93,21 @@ def test_non_finite_float_obs():
     ep.obs[2, 1, 0] = np.nan
     assert reason(validate_episode, ep, spec, RUN) == errors.NON_FINITE
     ep = random_episode(spec, 3, rng=0, run=RUN)
-    assert reason(validate_episode, dataclasses.replace(ep, episode_return=float("inf")), spec,
-                  RUN) == errors.NON_FINITE
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, episode_return=float("inf")), spec, RUN)
+        == errors.NON_FINITE
+    )
 
 
 def test_actions_range_and_availability(ep):
     bad = ep.actions.copy()
     bad[2, 1] = SPEC.n_actions
-    assert reason(validate_episode, dataclasses.replace(ep, actions=bad), SPEC, RUN) == \
-        errors.SPEC
+    assert reason(validate_episode, dataclasses.replace(ep, actions=bad), SPEC, RUN) == errors.SPEC
     bad[2, 1] = -1
-    assert reason(validate_episode, dataclasses.replace(ep, actions=bad), SPEC, RUN) == \
-        errors.SPEC
+    assert reason(validate_episode, dataclasses.replace(ep, actions=bad), SPEC, RUN) == errors.SPEC
     avail = ep.avail.copy()
     avail[3, 2, ep.actions[3, 2]] = 0
-    assert reason(validate_episode, dataclasses.replace(ep, avail=avail), SPEC, RUN) == \
-        errors.SPEC
+    assert reason(validate_episode, dataclasses.replace(ep, avail=avail), SPEC, RUN) == errors.SPEC
     # the last step's mask has no action to check against: anything 0/1 goes
     avail = ep.avail.copy()
     avail[-1] = 0
@@ -110,15 +118,17 @@ def test_masks_are_binary(ep):
     for name in ("avail", "alive"):
         a = getattr(ep, name).copy()
         a.reshape(-1)[-1] = 2
-        assert reason(validate_episode, dataclasses.replace(ep, **{name: a}), SPEC, RUN) == \
-            errors.SPEC
+        assert (
+            reason(validate_episode, dataclasses.replace(ep, **{name: a}), SPEC, RUN) == errors.SPEC
+        )
 
 
 def test_empty_factor_column(ep):
     adj = ep.adjacency.copy()
     adj[ep.env_steps, :, 2] = False  # also the final step counts
-    assert reason(validate_episode, dataclasses.replace(ep, adjacency=adj), SPEC, RUN) == \
-        errors.SPEC
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, adjacency=adj), SPEC, RUN) == errors.SPEC
+    )
 
 
 def test_no_factors_is_allowed():
@@ -185,8 +195,14 @@ def test_sequence_tracker_from_episodes_and_threads():
 
 
 def _w(**tensors):
-    return make_weights(run=RUN, sender="learner", version=3, learner_step=10, env_steps=99,
-                        tensors=tensors or {"w": np.ones((2, 3), np.float32)})
+    return make_weights(
+        run=RUN,
+        sender="learner",
+        version=3,
+        learner_step=10,
+        env_steps=99,
+        tensors=tensors or {"w": np.ones((2, 3), np.float32)},
+    )
 
 
 def test_validate_weights():

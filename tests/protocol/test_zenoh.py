@@ -76,8 +76,10 @@ def test_config_is_loopback_only(endpoint):
 
 
 def test_pubsub_1mib_block_queryable_and_liveliness(endpoint):
-    with ZenohTransport("peer", listen=[endpoint]) as learner, \
-            ZenohTransport("client", connect=[endpoint]) as actor:
+    with (
+        ZenohTransport("peer", listen=[endpoint]) as learner,
+        ZenohTransport("client", connect=[endpoint]) as actor,
+    ):
         inbox = Inbox()
         learner.subscribe(keys.episodes_all(RUN), inbox)
         connect_probe(actor, keys.episodes(RUN, 0), inbox)
@@ -91,8 +93,14 @@ def test_pubsub_1mib_block_queryable_and_liveliness(endpoint):
         assert all(k == keys.episodes(RUN, 0) for k, _ in inbox.items)
 
         # the learner's queryable answers the actor's start-up get
-        w = make_weights(run=RUN, sender="learner", version=4, learner_step=1, env_steps=2,
-                         tensors={"w": np.arange(6, dtype=np.float32).reshape(2, 3)})
+        w = make_weights(
+            run=RUN,
+            sender="learner",
+            version=4,
+            learner_step=1,
+            env_steps=2,
+            tensors={"w": np.arange(6, dtype=np.float32).reshape(2, 3)},
+        )
         learner.declare_queryable(keys.weights_latest(RUN), lambda: encode(w))
         got = None
         for _ in range(20):  # the queryable's declaration reaches the client asynchronously
@@ -114,8 +122,10 @@ def test_pubsub_1mib_block_queryable_and_liveliness(endpoint):
 
 
 def test_queryable_with_no_answer_and_no_queryable(endpoint):
-    with ZenohTransport("peer", listen=[endpoint]) as learner, \
-            ZenohTransport("client", connect=[endpoint]) as actor:
+    with (
+        ZenohTransport("peer", listen=[endpoint]) as learner,
+        ZenohTransport("client", connect=[endpoint]) as actor,
+    ):
         calls = []
 
         def handler():
@@ -123,8 +133,9 @@ def test_queryable_with_no_answer_and_no_queryable(endpoint):
             return None  # nothing published yet
 
         learner.declare_queryable(keys.weights_latest(RUN), handler)
-        assert wait_until(lambda: (actor.get(keys.weights_latest(RUN), 0.5) is None
-                                   and len(calls) > 0), 5.0)
+        assert wait_until(
+            lambda: actor.get(keys.weights_latest(RUN), 0.5) is None and len(calls) > 0, 5.0
+        )
         t0 = time.monotonic()
         assert actor.get(keys.weights_latest(RUN), 5.0) is None
         assert time.monotonic() - t0 < 2.0  # a handler that declines finalises at once
@@ -145,22 +156,28 @@ def test_usrpwd_auth(endpoint, dictionary):
         inbox = Inbox()
         learner.subscribe(keys.stats_all(RUN), inbox)
         for user, password in [("actor", "wrong"), ("intruder", "s3cret"), (None, None)]:
-            bad = ZenohTransport("client", connect=[endpoint], user=user, password=password,
-                                 connect_deadline_s=0.6, retry_initial_s=0.2)
+            bad = ZenohTransport(
+                "client",
+                connect=[endpoint],
+                user=user,
+                password=password,
+                connect_deadline_s=0.6,
+                retry_initial_s=0.2,
+            )
             try:
                 with pytest.raises(TransportError, match=endpoint):
                     bad.put(keys.stats(RUN, 66), b"let me in")
             finally:
                 bad.close()
-        with ZenohTransport("client", connect=[endpoint], user="actor",
-                            password="s3cret") as good:
+        with ZenohTransport("client", connect=[endpoint], user="actor", password="s3cret") as good:
             connect_probe(good, keys.stats(RUN, 1), inbox)
         assert all(d == b"probe" for _, d in inbox.items)  # nothing from the rejected ones
 
 
 def test_unreachable_endpoint_retries_then_names_it(endpoint, caplog):
-    t = ZenohTransport("client", connect=[endpoint], connect_deadline_s=1.0,
-                       retry_initial_s=0.2, retry_max_s=0.4)
+    t = ZenohTransport(
+        "client", connect=[endpoint], connect_deadline_s=1.0, retry_initial_s=0.2, retry_max_s=0.4
+    )
     t0 = time.monotonic()
     with caplog.at_level(logging.WARNING, logger="protocol.transport"):
         with pytest.raises(TransportError, match=endpoint) as e:
@@ -184,8 +201,13 @@ def test_client_waits_for_a_late_listener(endpoint):
     th = threading.Thread(target=start_late)
     th.start()
     try:
-        with ZenohTransport("client", connect=[endpoint], connect_deadline_s=10,
-                            retry_initial_s=0.2, retry_max_s=0.5) as actor:
+        with ZenohTransport(
+            "client",
+            connect=[endpoint],
+            connect_deadline_s=10,
+            retry_initial_s=0.2,
+            retry_max_s=0.5,
+        ) as actor:
             actor.open()
             th.join()
             assert wait_until(lambda: len(actor.peers()) == 1)
@@ -196,8 +218,10 @@ def test_client_waits_for_a_late_listener(endpoint):
 
 
 def test_peer_to_peer_connect(endpoint):
-    with ZenohTransport("peer", listen=[endpoint]) as a, \
-            ZenohTransport("peer", connect=[endpoint]) as b:
+    with (
+        ZenohTransport("peer", listen=[endpoint]) as a,
+        ZenohTransport("peer", connect=[endpoint]) as b,
+    ):
         inbox = Inbox()
         a.subscribe(keys.control(RUN), inbox)
         connect_probe(b, keys.control(RUN), inbox)
@@ -223,9 +247,17 @@ def test_lazy_open_pickling_and_fork_guard(endpoint):
 
 
 def test_make_transport():
-    t = make_transport({"kind": "zenoh", "mode": "client",
-                        "connect": "tcp/127.0.0.1:1,tcp/127.0.0.1:2", "listen": None,
-                        "user": "u", "password": "p", "tls": {"root_ca_certificate": "ca.pem"}})
+    t = make_transport(
+        {
+            "kind": "zenoh",
+            "mode": "client",
+            "connect": "tcp/127.0.0.1:1,tcp/127.0.0.1:2",
+            "listen": None,
+            "user": "u",
+            "password": "p",
+            "tls": {"root_ca_certificate": "ca.pem"},
+        }
+    )
     assert isinstance(t, ZenohTransport)
     assert t.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"] and t.listen == []
     cfg = t.zenoh_config()
@@ -259,6 +291,7 @@ def test_process_with_open_callbacks_still_exits():
         print("done", flush=True)
     """)
     root = Path(__file__).resolve().parents[2]
-    proc = subprocess.run([sys.executable, "-c", script], cwd=root, capture_output=True,
-                          text=True, timeout=30)
+    proc = subprocess.run(
+        [sys.executable, "-c", script], cwd=root, capture_output=True, text=True, timeout=30
+    )
     assert proc.returncode == 0 and "done" in proc.stdout, proc.stderr

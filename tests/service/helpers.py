@@ -25,9 +25,17 @@ from tests.protocol.helpers import free_port, wait_until  # noqa: F401 (re-expor
 ROOT = Path(__file__).resolve().parents[2]
 
 # a tiny HO-Predator-Prey: 20-step episodes, 2 envs per actor, quick evals
-TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=20",
-        "algo.n_factors=2", "run.envs_per_actor=2", "eval.episodes=2",
-        "eval.every_env_steps=200", "run.progress=false"]
+TINY = [
+    "env.grid_size=5",
+    "env.n_agents=3",
+    "env.n_prey=2",
+    "env.max_steps=20",
+    "algo.n_factors=2",
+    "run.envs_per_actor=2",
+    "eval.episodes=2",
+    "eval.every_env_steps=200",
+    "run.progress=false",
+]
 
 
 def endpoint(port: int) -> str:
@@ -42,8 +50,13 @@ class Proc:
         self.name, self.args = name, args
         self.out_path, self.err_path = log_dir / f"{name}.out", log_dir / f"{name}.err"
         self._out, self._err = open(self.out_path, "w"), open(self.err_path, "w")
-        self.p = subprocess.Popen([sys.executable, "-m", "ddfg.cli", *args], cwd=ROOT,
-                                  stdout=self._out, stderr=self._err, start_new_session=True)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "ddfg.cli", *args],
+            cwd=ROOT,
+            stdout=self._out,
+            stderr=self._err,
+            start_new_session=True,
+        )
         self.pid = self.p.pid
         self.t0 = time.monotonic()
 
@@ -128,7 +141,7 @@ def _stat(pid: int) -> tuple[str, int] | None:
             data = f.read()
     except (FileNotFoundError, ProcessLookupError):
         return None
-    rest = data[data.rindex(")") + 2:].split()
+    rest = data[data.rindex(")") + 2 :].split()
     return rest[0], int(rest[1])
 
 
@@ -178,8 +191,7 @@ def port_free(port: int) -> bool:
 def scrape(port: int, timeout_s: float = 2.0) -> dict[str, float] | None:
     """``{"name{label=value}": value}`` of the learner's /metrics; None if unreachable."""
     try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics",
-                                    timeout=timeout_s) as r:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=timeout_s) as r:
             text = r.read().decode()
     except OSError:
         return None
@@ -232,14 +244,19 @@ class Scraper:
 class StatsWatch:
     """A Zenoh client on the learner's endpoint collecting ``ddfg/{run}/stats/*``."""
 
-    def __init__(self, port: int, run: str, user: str | None = None,
-                 password: str | None = None):
+    def __init__(self, port: int, run: str, user: str | None = None, password: str | None = None):
         self.run = run
         self.items: list[tuple[float, str, Stats]] = []
         self._lock = threading.Lock()
-        self.t = ZenohTransport("client", connect=[endpoint(port)], connect_deadline_s=60,
-                                retry_initial_s=0.2, retry_max_s=1.0, user=user,
-                                password=password)
+        self.t = ZenohTransport(
+            "client",
+            connect=[endpoint(port)],
+            connect_deadline_s=60,
+            retry_initial_s=0.2,
+            retry_max_s=1.0,
+            user=user,
+            password=password,
+        )
         self.t.subscribe(keys.stats_all(run), self._on)
 
     def _on(self, key: str, data: bytes) -> None:

@@ -37,10 +37,22 @@ VERSION = "ddfg_weights_version"
 @pytest.mark.timeout(150)
 def test_killed_actor_is_restarted_from_the_current_weights(tmp_path):
     port, mport, run = free_port(), free_port(), "svc-restart"
-    cfg = prepare_run(C.load_config(None, [
-        *TINY, "run.mode=processes", f"run.dir={tmp_path / 'run'}", f"run.id={run}",
-        "run.total_env_steps=1000000", "run.num_actors=2", f"transport.listen={endpoint(port)}",
-        f"metrics.port={mport}"]), resume=False)
+    cfg = prepare_run(
+        C.load_config(
+            None,
+            [
+                *TINY,
+                "run.mode=processes",
+                f"run.dir={tmp_path / 'run'}",
+                f"run.id={run}",
+                "run.total_env_steps=1000000",
+                "run.num_actors=2",
+                f"transport.listen={endpoint(port)}",
+                f"metrics.port={mport}",
+            ],
+        ),
+        resume=False,
+    )
     launcher = ProcessLauncher(cfg, resume=False, backoff_s=1.0)
     supervisor = None
     scraper = watch = None
@@ -51,8 +63,9 @@ def test_killed_actor_is_restarted_from_the_current_weights(tmp_path):
         pids |= {launcher.learner.pid, *(p.pid for p in launcher.actors.values())}
         scraper = Scraper(mport, every_s=0.1)
         watch = StatsWatch(port, run)
-        assert scraper.wait_for(lambda m: m.get(ALIVE) == 2 and m.get(UPDATES, 0) > 0, 60), \
+        assert scraper.wait_for(lambda m: m.get(ALIVE) == 2 and m.get(UPDATES, 0) > 0, 60), (
             scraper.last
+        )
 
         # both actors are stepping (stats flow): kill actor 0 in the middle of its episodes
         assert wait_until(lambda: len(watch.of("0")) >= 1, 20)
@@ -75,13 +88,18 @@ def test_killed_actor_is_restarted_from_the_current_weights(tmp_path):
         assert first.episodes == 0  # a new process (its first report)
         assert first.weights_version >= version_at_restart, (first, version_at_restart)
         # and it streams episodes the learner trains on
-        episodes_0 = scraper.value('ddfg_actor_episodes_total{actor=0}')
+        episodes_0 = scraper.value("ddfg_actor_episodes_total{actor=0}")
         updates_after = scraper.value(UPDATES)
         assert scraper.wait_for(
-            lambda m: m.get('ddfg_actor_episodes_total{actor=0}', 0) > episodes_0
-            and m.get(UPDATES, 0) > updates_after, 30)
-        assert not any(m.weights_version < first.weights_version
-                       for m in watch.of("0", since=t_restart))
+            lambda m: (
+                m.get("ddfg_actor_episodes_total{actor=0}", 0) > episodes_0
+                and m.get(UPDATES, 0) > updates_after
+            ),
+            30,
+        )
+        assert not any(
+            m.weights_version < first.weights_version for m in watch.of("0", since=t_restart)
+        )
     finally:
         if watch is not None:
             watch.close()

@@ -40,8 +40,18 @@ def no_traceback(p) -> None:
 @pytest.mark.timeout(60)
 def test_actor_at_an_unreachable_endpoint_retries_then_fails_clearly(tmp_path):
     ep = endpoint(free_port())  # nothing listens there
-    p = ddfg(["actor", *TINY, "run.id=nobody", "actor.id=0", f"transport.connect={ep}",
-              "transport.connect_deadline_s=3"], tmp_path, "actor")
+    p = ddfg(
+        [
+            "actor",
+            *TINY,
+            "run.id=nobody",
+            "actor.id=0",
+            f"transport.connect={ep}",
+            "transport.connect_deadline_s=3",
+        ],
+        tmp_path,
+        "actor",
+    )
     code, took = finish(p, 45)
     err = p.stderr
     assert code != 0 and took >= 3, p.output()
@@ -54,8 +64,19 @@ def test_actor_at_an_unreachable_endpoint_retries_then_fails_clearly(tmp_path):
 @pytest.mark.timeout(60)
 def test_zero_actors_is_a_config_error(tmp_path):
     run_dir = tmp_path / "run"
-    p = ddfg(["train", "run.mode=processes", *TINY, "run.num_actors=0", f"run.dir={run_dir}",
-              f"transport.listen={endpoint(free_port())}", "metrics.port=0"], tmp_path, "train")
+    p = ddfg(
+        [
+            "train",
+            "run.mode=processes",
+            *TINY,
+            "run.num_actors=0",
+            f"run.dir={run_dir}",
+            f"transport.listen={endpoint(free_port())}",
+            "metrics.port=0",
+        ],
+        tmp_path,
+        "train",
+    )
     code, _ = finish(p, 45)
     assert code == 2 and "run.num_actors" in p.stderr, p.output()
     assert not run_dir.exists()
@@ -70,12 +91,29 @@ def test_a_port_in_use_is_named_and_fails_fast(tmp_path):
         port = taken.getsockname()[1]
         free = free_port()
         cases = {
-            "train": ["train", "run.mode=processes", *TINY, f"run.dir={tmp_path / 'a'}",
-                      f"transport.listen={endpoint(port)}", "metrics.port=0"],
-            "learner": ["learner", *TINY, f"run.dir={tmp_path / 'b'}",
-                        f"transport.listen={endpoint(port)}", "metrics.port=0"],
-            "metrics": ["train", "run.mode=processes", *TINY, f"run.dir={tmp_path / 'c'}",
-                        f"transport.listen={endpoint(free)}", f"metrics.port={port}"],
+            "train": [
+                "train",
+                "run.mode=processes",
+                *TINY,
+                f"run.dir={tmp_path / 'a'}",
+                f"transport.listen={endpoint(port)}",
+                "metrics.port=0",
+            ],
+            "learner": [
+                "learner",
+                *TINY,
+                f"run.dir={tmp_path / 'b'}",
+                f"transport.listen={endpoint(port)}",
+                "metrics.port=0",
+            ],
+            "metrics": [
+                "train",
+                "run.mode=processes",
+                *TINY,
+                f"run.dir={tmp_path / 'c'}",
+                f"transport.listen={endpoint(free)}",
+                f"metrics.port={port}",
+            ],
             "router": ["router", "--listen", endpoint(port)],
         }
         procs = {name: ddfg(args, tmp_path, name) for name, args in cases.items()}
@@ -94,9 +132,20 @@ def _ctrl_c(tmp_path, name: str, when) -> None:
     """``ddfg train`` (processes); SIGINT to its process group once ``when(run_dir)``."""
     port, mport = free_port(), free_port()
     run_dir = tmp_path / name
-    p = ddfg(["train", "run.mode=processes", *TINY, f"run.dir={run_dir}", f"run.id={name}",
-              "run.total_env_steps=1000000", f"transport.listen={endpoint(port)}",
-              f"metrics.port={mport}"], tmp_path, name)
+    p = ddfg(
+        [
+            "train",
+            "run.mode=processes",
+            *TINY,
+            f"run.dir={run_dir}",
+            f"run.id={name}",
+            "run.total_env_steps=1000000",
+            f"transport.listen={endpoint(port)}",
+            f"metrics.port={mport}",
+        ],
+        tmp_path,
+        name,
+    )
     pids: set[int] = set()
     try:
         assert wait_until(lambda: when(p, run_dir) or p.poll() is not None, 60), p.output()
@@ -109,8 +158,7 @@ def _ctrl_c(tmp_path, name: str, when) -> None:
     assert code == 130, p.output()
     state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
     assert state["format"] and state["learner"]["counters"]["env_steps"] >= 0
-    assert wait_until(lambda: not any(alive(q) for q in pids), 10), \
-        [q for q in pids if alive(q)]
+    assert wait_until(lambda: not any(alive(q) for q in pids), 10), [q for q in pids if alive(q)]
     assert port_free(port) and port_free(mport)
     no_traceback(p)
     return state

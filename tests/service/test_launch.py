@@ -89,8 +89,9 @@ def test_port_checks_name_the_port_and_ignore_time_wait():
         port = s.getsockname()[1]
         with pytest.raises(C.ConfigError, match=f"transport.listen.*{port}.*in use"):
             check_port_free(endpoint(port))
-        cfg = C.load_config(None, [f"transport.listen={endpoint(free_port())}",
-                                   f"metrics.port={port}"])
+        cfg = C.load_config(
+            None, [f"transport.listen={endpoint(free_port())}", f"metrics.port={port}"]
+        )
         with pytest.raises(C.ConfigError, match=f"metrics.port {port}"):
             check_ports(cfg)
     # a port whose last connection is in TIME_WAIT (a run that just ended) is free

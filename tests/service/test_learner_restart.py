@@ -37,26 +37,52 @@ def test_learner_killed_resumes_from_its_checkpoint_and_actors_reconnect(tmp_pat
     run_dir = tmp_path / "run"
     latest = run_dir / "checkpoints" / "latest.pt"
     common = [*TINY, f"transport.listen={endpoint(port)}"]
-    learner_args = [*common, f"run.dir={run_dir}", f"metrics.port={mport}",
-                    "checkpoint.every_s=2", "run.total_env_steps=1000000"]
+    learner_args = [
+        *common,
+        f"run.dir={run_dir}",
+        f"metrics.port={mport}",
+        "checkpoint.every_s=2",
+        "run.total_env_steps=1000000",
+    ]
     procs = []
     scraper = None
     try:
         learner = ddfg(["learner", *learner_args, f"run.id={run}"], tmp_path, "learner1")
         procs.append(learner)
-        actors = [ddfg(["actor", *common, f"run.id={run}", f"actor.id={i}",
-                        f"transport.connect={endpoint(port)}"], tmp_path, f"actor{i}")
-                  for i in range(2)]
+        actors = [
+            ddfg(
+                [
+                    "actor",
+                    *common,
+                    f"run.id={run}",
+                    f"actor.id={i}",
+                    f"transport.connect={endpoint(port)}",
+                ],
+                tmp_path,
+                f"actor{i}",
+            )
+            for i in range(2)
+        ]
         procs += actors
         # an actor given another run.id says which run the learner there serves
-        typo = ddfg(["actor", *common, "run.id=a-typo", "actor.id=9",
-                     f"transport.connect={endpoint(port)}", "transport.connect_deadline_s=120"],
-                    tmp_path, "typo")
+        typo = ddfg(
+            [
+                "actor",
+                *common,
+                "run.id=a-typo",
+                "actor.id=9",
+                f"transport.connect={endpoint(port)}",
+                "transport.connect_deadline_s=120",
+            ],
+            tmp_path,
+            "typo",
+        )
         procs.append(typo)
         scraper = Scraper(mport, every_s=0.2)
         # training, and a periodic checkpoint taken after some updates
-        assert scraper.wait_for(lambda m: m.get("ddfg_learner_updates_total", 0) >= 8, 90), \
+        assert scraper.wait_for(lambda m: m.get("ddfg_learner_updates_total", 0) >= 8, 90), (
             learner.output()
+        )
         assert wait_until(lambda: latest.exists() and counters(latest)["updates"] > 0, 20)
 
         assert typo.wait(timeout=40) != 0, typo.output()
@@ -76,17 +102,21 @@ def test_learner_killed_resumes_from_its_checkpoint_and_actors_reconnect(tmp_pat
         procs.append(learner2)
         scraper = Scraper(mport, every_s=0.2)
         # the resumed learner's first line: exactly the checkpoint's counters
-        assert wait_until(lambda: len(read_jsonl(run_dir / "metrics.jsonl")) > lines_before,
-                          60), learner2.output()
+        assert wait_until(lambda: len(read_jsonl(run_dir / "metrics.jsonl")) > lines_before, 60), (
+            learner2.output()
+        )
         first = read_jsonl(run_dir / "metrics.jsonl")[lines_before]
         assert first.get("resumed") is True, first
         for k in ("env_steps", "updates", "version", "episodes"):
             assert first[k] == saved[k], (k, first, saved)
         # the same actor processes reconnect and stream again; the learner trains on them
         assert scraper.wait_for(
-            lambda m: all(m.get(f"ddfg_actor_episodes_total{{actor={i}}}", 0) > 0
-                          for i in range(2))
-            and m.get("ddfg_learner_updates_total", 0) > 0, 60), learner2.output()
+            lambda m: (
+                all(m.get(f"ddfg_actor_episodes_total{{actor={i}}}", 0) > 0 for i in range(2))
+                and m.get("ddfg_learner_updates_total", 0) > 0
+            ),
+            60,
+        ), learner2.output()
         assert all(a.poll() is None for a in actors)
         resumed = read_jsonl(run_dir / "metrics.jsonl")[lines_before:]
         assert all(r["updates"] >= saved["updates"] for r in resumed)
@@ -96,8 +126,9 @@ def test_learner_killed_resumes_from_its_checkpoint_and_actors_reconnect(tmp_pat
         # restarted learner resumes the run); SIGTERM ends them, exit 0
         kill_pid(learner2.pid, signal.SIGTERM)
         assert learner2.wait(timeout=30) == 0, learner2.output()
-        assert not wait_until(lambda: any(a.poll() is not None for a in actors), 3), \
-            [a.output() for a in actors]
+        assert not wait_until(lambda: any(a.poll() is not None for a in actors), 3), [
+            a.output() for a in actors
+        ]
         for a in actors:
             kill_pid(a.pid, signal.SIGTERM)
         for a in actors:

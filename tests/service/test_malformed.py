@@ -60,8 +60,15 @@ def hostile(spec: EpisodeSpec, cap: int, replays: list[bytes], rng) -> list[tupl
 
     def ep(**kw):
         T = int(rng.integers(1, spec.max_steps + 1))
-        return random_episode(spec, T, rng=rng, run=kw.pop("run", RUN), actor_id=7,
-                              seq=int(rng.integers(1, 10**6)), **kw)
+        return random_episode(
+            spec,
+            T,
+            rng=rng,
+            run=kw.pop("run", RUN),
+            actor_id=7,
+            seq=int(rng.integers(1, 10**6)),
+            **kw,
+        )
 
     def raw(msg) -> dict:
         return msgpack.unpackb(encode(msg), raw=False)
@@ -96,8 +103,17 @@ def hostile(spec: EpisodeSpec, cap: int, replays: list[bytes], rng) -> list[tupl
         e.actions[0, 0] = spec.n_actions
         return encode(e)
 
-    stats = encode(Stats(run=RUN, sender="actor/7", env_steps_per_s=1.0, episodes=1,
-                         mean_return=0.0, weights_version=0, queue_len=0))
+    stats = encode(
+        Stats(
+            run=RUN,
+            sender="actor/7",
+            env_steps_per_s=1.0,
+            episodes=1,
+            mean_return=0.0,
+            weights_version=0,
+            queue_len=0,
+        )
+    )
     makers = [
         (100, NOT_MSGPACK, lambda: b"\xc1" + rng.bytes(int(rng.integers(0, 200)))),
         (100, NOT_MSGPACK, lambda: (lambda d: d[: int(rng.integers(0, len(d)))])(encode(ep()))),
@@ -147,10 +163,22 @@ def settled(mport: int, timeout_s: float = 10.0) -> dict | None:
 @pytest.mark.timeout(180)
 def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
     port, mport = free_port(), free_port()
-    cfg = prepare_run(C.load_config(None, [
-        *TINY, "run.mode=processes", f"run.dir={tmp_path / 'run'}", f"run.id={RUN}",
-        "run.total_env_steps=1000000", "run.num_actors=2", f"transport.listen={endpoint(port)}",
-        f"metrics.port={mport}"]), resume=False)
+    cfg = prepare_run(
+        C.load_config(
+            None,
+            [
+                *TINY,
+                "run.mode=processes",
+                f"run.dir={tmp_path / 'run'}",
+                f"run.id={RUN}",
+                "run.total_env_steps=1000000",
+                "run.num_actors=2",
+                f"transport.listen={endpoint(port)}",
+                f"metrics.port={mport}",
+            ],
+        ),
+        resume=False,
+    )
     spec = EpisodeSpec.of(env_spec(cfg), cfg.algo.n_factors)
     cap = episode_max_bytes(spec)
     rng = np.random.default_rng(7)
@@ -175,13 +203,17 @@ def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
         supervisor = Supervisor(launcher)
         pids = [launcher.learner.pid, *(p.pid for p in launcher.actors.values())]
         scraper = Scraper(mport, every_s=0.1)
-        client = ZenohTransport("client", connect=[endpoint(port)], connect_deadline_s=60,
-                                retry_initial_s=0.2, retry_max_s=1.0)
+        client = ZenohTransport(
+            "client",
+            connect=[endpoint(port)],
+            connect_deadline_s=60,
+            retry_initial_s=0.2,
+            retry_max_s=1.0,
+        )
         client.subscribe(keys.episodes_all(RUN), on_episode)
         assert scraper.wait_for(lambda m: m.get(UPDATES, 0) > 0, 60), scraper.last
         # replays: real episodes the learner took a while ago
-        assert wait_until(lambda: sum(1 for t, _ in captured if t < time.monotonic() - 1) >= 5,
-                          30)
+        assert wait_until(lambda: sum(1 for t, _ in captured if t < time.monotonic() - 1) >= 5, 30)
         with lock:
             replays = [d for t, d in captured if t < time.monotonic() - 1]
         items = hostile(spec, cap, replays, rng)
@@ -197,10 +229,11 @@ def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
         for i in range(0, len(items), 50):
             # stay well below the learner's 256-slot ingest queue
             assert wait_until(lambda i=i: total_rejected(scraper.last) - base >= i - 100, 30)
-            for data, _ in items[i:i + 50]:
+            for data, _ in items[i : i + 50]:
                 client.put(key, data, block=True)
-        assert wait_until(lambda: total_rejected(scraper.last) - base >= len(items), 30), \
-            {r: rejected(scraper.last, r) for r in want}
+        assert wait_until(lambda: total_rejected(scraper.last) - base >= len(items), 30), {
+            r: rejected(scraper.last, r) for r in want
+        }
 
         # freeze the actors so the learner's counts come to rest, then read them
         for p in launcher.actors.values():
@@ -215,8 +248,11 @@ def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
         assert rejected(m, "queue_full") == 0, got
         assert got == dict(want), (got, dict(want))
         # only the real actors' episodes were accepted, and each at most once
-        per_actor = {k.split("=")[1].rstrip("}"): v for k, v in m.items()
-                     if k.startswith("ddfg_actor_episodes_total{")}
+        per_actor = {
+            k.split("=")[1].rstrip("}"): v
+            for k, v in m.items()
+            if k.startswith("ddfg_actor_episodes_total{")
+        }
         assert set(per_actor) == {"0", "1"}, per_actor
         assert sum(per_actor.values()) == m["ddfg_episodes_received_total"]
         with lock:  # seqs count 1, 2, ... per incarnation: the highest is how many were sent
@@ -226,8 +262,9 @@ def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
                     last[inc] = max(seq, last.get(inc, 0))
                 sent = sum(last.values())
                 assert 0 < per_actor[a] <= sent, (a, per_actor[a], sent)
-        assert m['ddfg_replay_episodes{buffer=q}'] == min(m["ddfg_episodes_received_total"],
-                                                          cfg.replay.q_episodes)
+        assert m["ddfg_replay_episodes{buffer=q}"] == min(
+            m["ddfg_episodes_received_total"], cfg.replay.q_episodes
+        )
         # training went on
         assert m[UPDATES] > updates_before
     finally:

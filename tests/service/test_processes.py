@@ -34,10 +34,24 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
     run_dir, run = tmp_path / "proc", "svc-proc"
     users = tmp_path / "users.txt"  # Zenoh user/password auth between the processes
     users.write_text("ddfg:s3cret\n")
-    p = ddfg(["train", "run.mode=processes", *TINY, f"run.dir={run_dir}", f"run.id={run}",
-              "run.total_env_steps=400", "run.num_actors=2", f"transport.listen={endpoint(port)}",
-              f"metrics.port={mport}", f"transport.dictionary_file={users}",
-              "transport.user=ddfg", "transport.password=s3cret"], tmp_path, "train")
+    p = ddfg(
+        [
+            "train",
+            "run.mode=processes",
+            *TINY,
+            f"run.dir={run_dir}",
+            f"run.id={run}",
+            "run.total_env_steps=400",
+            "run.num_actors=2",
+            f"transport.listen={endpoint(port)}",
+            f"metrics.port={mport}",
+            f"transport.dictionary_file={users}",
+            "transport.user=ddfg",
+            "transport.password=s3cret",
+        ],
+        tmp_path,
+        "train",
+    )
     scraper = watch = None
     pids: list[int] = []
     try:
@@ -45,8 +59,14 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
         watch = StatsWatch(port, run, user="ddfg", password="s3cret")
         # a client with the wrong password is refused
         with pytest.raises(TransportError, match=str(port)):
-            ZenohTransport("client", connect=[endpoint(port)], user="ddfg", password="guess",
-                           connect_deadline_s=0.5, retry_initial_s=0.2).open().close()
+            ZenohTransport(
+                "client",
+                connect=[endpoint(port)],
+                user="ddfg",
+                password="guess",
+                connect_deadline_s=0.5,
+                retry_initial_s=0.2,
+            ).open().close()
         # the launcher's children: the learner and both actors (plus mp's resource tracker)
         wait_until(lambda: len(descendants(p.pid)) >= 3 or p.poll() is not None, 30)
         pids = descendants(p.pid)
@@ -61,7 +81,7 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
     # the learner trained on episodes from both actors
     m = scraper.last
     assert m is not None, "the learner's /metrics never answered"
-    per_actor = {a: m.get(f'ddfg_actor_episodes_total{{actor={a}}}', 0) for a in ("0", "1")}
+    per_actor = {a: m.get(f"ddfg_actor_episodes_total{{actor={a}}}", 0) for a in ("0", "1")}
     assert all(v > 0 for v in per_actor.values()), (per_actor, p.output())
     assert sum(per_actor.values()) == m["ddfg_episodes_received_total"]
     assert m["ddfg_learner_updates_total"] > 0
@@ -87,8 +107,19 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
 
     # local mode writes the same metrics.jsonl keys on its evaluation lines
     local_dir = tmp_path / "local"
-    q = ddfg(["train", "run.mode=local", *TINY, f"run.dir={local_dir}", "run.id=svc-local",
-              "run.total_env_steps=200", "metrics.port=0"], tmp_path, "local")
+    q = ddfg(
+        [
+            "train",
+            "run.mode=local",
+            *TINY,
+            f"run.dir={local_dir}",
+            "run.id=svc-local",
+            "run.total_env_steps=200",
+            "metrics.port=0",
+        ],
+        tmp_path,
+        "local",
+    )
     try:
         assert q.wait(timeout=90) == 0, q.output()
     finally:

@@ -18,11 +18,31 @@ pytestmark = [pytest.mark.slow]
 
 def make_cert(d) -> tuple[str, str]:
     cert, key = d / "cert.pem", d / "key.pem"
-    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2",
-                    "-keyout", str(key), "-out", str(cert), "-subj", "/CN=localhost",
-                    "-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1",
-                    "-addext", "basicConstraints=critical,CA:FALSE"],
-                   check=True, capture_output=True, timeout=60)
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "2",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+            "-subj",
+            "/CN=localhost",
+            "-addext",
+            "subjectAltName=DNS:localhost,IP:127.0.0.1",
+            "-addext",
+            "basicConstraints=critical,CA:FALSE",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     return str(cert), str(key)
 
 
@@ -32,12 +52,24 @@ def test_router_listens_on_tls_and_refuses_clients_without_the_certificate(tmp_p
     cert, key = make_cert(tmp_path)
     port = free_port()
     ep = f"tls/127.0.0.1:{port}"
-    router = ddfg(["router", "--listen", ep, "--tls", f"listen_certificate={cert}",
-                   "--tls", f"listen_private_key={key}"], tmp_path, "router")
+    router = ddfg(
+        [
+            "router",
+            "--listen",
+            ep,
+            "--tls",
+            f"listen_certificate={cert}",
+            "--tls",
+            f"listen_private_key={key}",
+        ],
+        tmp_path,
+        "router",
+    )
     clients = []
     try:
-        assert wait_until(lambda: "listening on" in router.stdout or router.poll() is not None,
-                          30), router.output()
+        assert wait_until(
+            lambda: "listening on" in router.stdout or router.poll() is not None, 30
+        ), router.output()
         trust = {"root_ca_certificate": cert}
         got: list[bytes] = []
         sub = ZenohTransport("client", connect=[ep], tls=trust, connect_deadline_s=10)
@@ -51,8 +83,9 @@ def test_router_listens_on_tls_and_refuses_clients_without_the_certificate(tmp_p
             time.sleep(0.2)
         assert got and got[0] == b"over tls"
         with pytest.raises(TransportError, match=str(port)):
-            ZenohTransport("client", connect=[ep], connect_deadline_s=1.0,
-                           retry_initial_s=0.2).open().close()
+            ZenohTransport(
+                "client", connect=[ep], connect_deadline_s=1.0, retry_initial_s=0.2
+            ).open().close()
     finally:
         for c in clients:
             c.close()

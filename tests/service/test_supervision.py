@@ -48,10 +48,23 @@ def by_title(root: int, prefix: str) -> list[int]:
 def start(tmp_path, run: str, *extra: str):
     port, mport = free_port(), free_port()
     run_dir = tmp_path / "run"
-    p = ddfg(["train", "run.mode=processes", *TINY, f"run.dir={run_dir}", f"run.id={run}",
-              "run.total_env_steps=10000000", "run.num_actors=2", "checkpoint.every_s=2",
-              f"transport.listen={endpoint(port)}", f"metrics.port={mport}", *extra],
-             tmp_path, "train")
+    p = ddfg(
+        [
+            "train",
+            "run.mode=processes",
+            *TINY,
+            f"run.dir={run_dir}",
+            f"run.id={run}",
+            "run.total_env_steps=10000000",
+            "run.num_actors=2",
+            "checkpoint.every_s=2",
+            f"transport.listen={endpoint(port)}",
+            f"metrics.port={mport}",
+            *extra,
+        ],
+        tmp_path,
+        "train",
+    )
     return p, port, mport, run_dir
 
 
@@ -75,8 +88,9 @@ def test_sigkill_of_the_launcher_leaves_no_process_of_the_run(tmp_path):
         t0 = time.monotonic()
         kill_pid(p.pid, signal.SIGKILL)  # no finally, no atexit: only the children's guards
         p.wait(timeout=10)
-        assert wait_until(lambda: not any(alive(x) for x in pids), 10), \
-            [(x, title(x)) for x in pids if alive(x)]
+        assert wait_until(lambda: not any(alive(x) for x in pids), 10), [
+            (x, title(x)) for x in pids if alive(x)
+        ]
         print(f"every process of the run gone {time.monotonic() - t0:.1f}s after SIGKILL")
         assert wait_until(lambda: port_free(port) and port_free(mport), 5)
     finally:
@@ -92,13 +106,15 @@ def test_sigkill_of_the_launcher_leaves_no_process_of_the_run(tmp_path):
     assert lines and all("/10,000,000 env steps" in x and "ETA" in x for x in lines), err
     lines = read_jsonl(run_dir / "metrics.jsonl")
     assert lines[-1].get("final") is True, lines[-1]
-    assert ckpt.load(run_dir / "checkpoints" / "latest.pt")["learner"]["counters"]["updates"] \
-        == lines[-1]["updates"] > 0
+    assert (
+        ckpt.load(run_dir / "checkpoints" / "latest.pt")["learner"]["counters"]["updates"]
+        == lines[-1]["updates"]
+        > 0
+    )
 
 
 @pytest.mark.timeout(180)
-def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_comes_back(
-        tmp_path):
+def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_comes_back(tmp_path):
     run = "sup-restart"
     p, port, mport, run_dir = start(tmp_path, run)
     latest = run_dir / "checkpoints" / "latest.pt"
@@ -114,23 +130,32 @@ def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_co
         saved = ckpt.load(latest)["learner"]["counters"]
         scraper.close()
         # a new learner process (after the 1 s backoff) that resumed with those counters
-        assert wait_until(lambda: len(by_title(p.pid, f"ddfg learner run={run}")) == 1
-                          and old not in by_title(p.pid, "ddfg learner"), 20), p.output()
-        assert wait_until(lambda: any(r.get("resumed") for r in
-                                      read_jsonl(run_dir / "metrics.jsonl")[n_lines:]), 60)
-        first = next(r for r in read_jsonl(run_dir / "metrics.jsonl")[n_lines:]
-                     if r.get("resumed"))
+        assert wait_until(
+            lambda: (
+                len(by_title(p.pid, f"ddfg learner run={run}")) == 1
+                and old not in by_title(p.pid, "ddfg learner")
+            ),
+            20,
+        ), p.output()
+        assert wait_until(
+            lambda: any(r.get("resumed") for r in read_jsonl(run_dir / "metrics.jsonl")[n_lines:]),
+            60,
+        )
+        first = next(r for r in read_jsonl(run_dir / "metrics.jsonl")[n_lines:] if r.get("resumed"))
         for k in ("env_steps", "updates", "version", "episodes"):
             assert first[k] == saved[k], (k, first, saved)
         assert "restarting it from its checkpoint" in p.stderr, p.output()
         # the actors paused and went on: the same processes, and training continues
         assert {i: by_title(p.pid, f"ddfg actor {i} run={run}") for i in range(2)} == actors
         scraper = Scraper(mport, every_s=0.2)
-        assert scraper.wait_for(lambda m: m.get(UPDATES, 0) > 0 and m.get(EPISODES, 0) > 0
-                                and m.get("ddfg_actors_alive") == 2, 60), p.output()
+        assert scraper.wait_for(
+            lambda m: (
+                m.get(UPDATES, 0) > 0 and m.get(EPISODES, 0) > 0 and m.get("ddfg_actors_alive") == 2
+            ),
+            60,
+        ), p.output()
         u0, e0 = scraper.value(UPDATES), scraper.value(EPISODES)
-        assert scraper.wait_for(lambda m: m.get(UPDATES, 0) > u0 and m.get(EPISODES, 0) > e0,
-                                30)
+        assert scraper.wait_for(lambda m: m.get(UPDATES, 0) > u0 and m.get(EPISODES, 0) > e0, 30)
         assert p.poll() is None
 
         # SIGKILL an actor: a new one (same id) is back within 10 s, on the current weights
@@ -139,8 +164,9 @@ def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_co
         version = scraper.value("ddfg_weights_version")
         t_kill = time.monotonic()
         kill_pid(victim, signal.SIGKILL)
-        assert wait_until(lambda: [x for x in by_title(p.pid, f"ddfg actor 1 run={run}")
-                                   if x != victim], 10), p.output()
+        assert wait_until(
+            lambda: [x for x in by_title(p.pid, f"ddfg actor 1 run={run}") if x != victim], 10
+        ), p.output()
         # (its first stats come once it has imported torch and pulled the weights: seconds
         # on a quiet machine, more beside other runs)
         assert wait_until(lambda: len(watch.of("1", since=t_kill)) >= 1, 40)
@@ -170,8 +196,14 @@ def test_a_learner_that_fails_at_start_is_not_restarted_and_the_error_shows_once
 
     port, mport = free_port(), free_port()
     run_dir = tmp_path / "run"
-    common = ["run.mode=processes", *TINY, f"run.dir={run_dir}", "run.num_actors=1",
-              f"transport.listen={endpoint(port)}", f"metrics.port={mport}"]
+    common = [
+        "run.mode=processes",
+        *TINY,
+        f"run.dir={run_dir}",
+        "run.num_actors=1",
+        f"transport.listen={endpoint(port)}",
+        f"metrics.port={mport}",
+    ]
     prepare_run(C.load_config(None, [*common, "run.total_env_steps=100"]), resume=False)
     (run_dir / "checkpoints").mkdir()
     (run_dir / "checkpoints" / "latest.pt").write_bytes(b"not a checkpoint")
@@ -217,17 +249,31 @@ def test_processes_mode_shows_a_live_progress_line_on_a_terminal_and_a_summary(t
 
     port, mport = free_port(), free_port()
     run_dir = tmp_path / "run"
-    args = ["train", "run.mode=processes", *TINY, "run.progress=true", f"run.dir={run_dir}",
-            "run.id=sup-progress", "run.total_env_steps=1500", "run.num_actors=2",
-            f"transport.listen={endpoint(port)}", f"metrics.port={mport}"]
+    args = [
+        "train",
+        "run.mode=processes",
+        *TINY,
+        "run.progress=true",
+        f"run.dir={run_dir}",
+        "run.id=sup-progress",
+        "run.total_env_steps=1500",
+        "run.num_actors=2",
+        f"transport.listen={endpoint(port)}",
+        f"metrics.port={mport}",
+    ]
     import fcntl
     import struct
     import termios
 
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 160, 0, 0))  # 160 columns
-    p = subprocess.Popen([sys.executable, "-m", "ddfg.cli", *args], cwd=ROOT,
-                         stdout=subprocess.DEVNULL, stderr=slave, start_new_session=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "ddfg.cli", *args],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=slave,
+        start_new_session=True,
+    )
     os.close(slave)
     try:
         text = _read_all(master, p, 120)

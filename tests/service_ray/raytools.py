@@ -20,10 +20,19 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 MARK = "DDFG_RAY_TEST_MARK"
-TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=20",
-        "algo.n_factors=2", "run.envs_per_actor=2", "eval.episodes=2",
-        "eval.every_env_steps=200", "run.progress=false", "run.num_actors=2",
-        "checkpoint.every_s=5"]
+TINY = [
+    "env.grid_size=5",
+    "env.n_agents=3",
+    "env.n_prey=2",
+    "env.max_steps=20",
+    "algo.n_factors=2",
+    "run.envs_per_actor=2",
+    "eval.episodes=2",
+    "eval.every_env_steps=200",
+    "run.progress=false",
+    "run.num_actors=2",
+    "checkpoint.every_s=5",
+]
 _RAY_CLI = "import sys; from ray.scripts.scripts import main; sys.exit(main())"
 
 
@@ -92,18 +101,23 @@ class RayEnv:
     def __init__(self) -> None:
         self.dir = tempfile.mkdtemp(prefix="ddfgray", dir="/tmp")
         self.mark = secrets.token_hex(8)
-        env = {k: v for k, v in os.environ.items()
-               if k not in ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH")}
-        env.update({
-            "RAY_TMPDIR": self.dir,  # ray.init's temp dir and its "running cluster" lookup
-            "RAY_AUTH_TOKEN": secrets.token_hex(16),
-            # Ray's non-cluster mode: node IP 127.0.0.1, so all its traffic stays on loopback
-            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
-            "RAY_USAGE_STATS_ENABLED": "0",
-            "RAY_worker_niceness": "0",
-            "PYTHONUNBUFFERED": "1",
-            MARK: self.mark,
-        })
+        env = {
+            k: v
+            for k, v in os.environ.items()
+            if k not in ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH")
+        }
+        env.update(
+            {
+                "RAY_TMPDIR": self.dir,  # ray.init's temp dir and its "running cluster" lookup
+                "RAY_AUTH_TOKEN": secrets.token_hex(16),
+                # Ray's non-cluster mode: node IP 127.0.0.1, so all its traffic stays on loopback
+                "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+                "RAY_USAGE_STATS_ENABLED": "0",
+                "RAY_worker_niceness": "0",
+                "PYTHONUNBUFFERED": "1",
+                MARK: self.mark,
+            }
+        )
         self.env = env
 
     def pids(self) -> list[int]:
@@ -127,9 +141,13 @@ class RayEnv:
                 cwd = os.readlink(f"/proc/{p}/cwd")
             except OSError:
                 continue
-            if (needle in environ or self.dir.encode() in cmdline
-                    or cwd == self.dir or cwd.startswith(self.dir + "/")
-                    or self._holds_file_in_dir(p)):
+            if (
+                needle in environ
+                or self.dir.encode() in cmdline
+                or cwd == self.dir
+                or cwd.startswith(self.dir + "/")
+                or self._holds_file_in_dir(p)
+            ):
                 ours.add(pid)
         grew = True
         while grew:
@@ -172,6 +190,7 @@ class RayEnv:
                 os.kill(p, signal.SIGTERM)
             except ProcessLookupError:
                 pass
+
         def left() -> set[int]:
             return {p for p in found if _running(p)} | set(self.pids())
 
@@ -196,13 +215,30 @@ class RayHead:
         self.renv = renv
         self.port = free_port()
         self.address = f"127.0.0.1:{self.port}"
-        cmd = [sys.executable, "-c", _RAY_CLI, "start", "--head", "--num-cpus", str(num_cpus),
-               "--temp-dir", os.path.join(renv.dir, "ray"), "--port", str(self.port),
-               "--node-ip-address", "127.0.0.1", "--include-dashboard=false",
-               "--disable-usage-stats", "--object-store-memory", str(200 * 1024 * 1024),
-               "--dashboard-agent-listen-port", str(free_port())]
-        p = subprocess.run(cmd, env=renv.env, capture_output=True, text=True, timeout=120,
-                           cwd=renv.dir)
+        cmd = [
+            sys.executable,
+            "-c",
+            _RAY_CLI,
+            "start",
+            "--head",
+            "--num-cpus",
+            str(num_cpus),
+            "--temp-dir",
+            os.path.join(renv.dir, "ray"),
+            "--port",
+            str(self.port),
+            "--node-ip-address",
+            "127.0.0.1",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            "--object-store-memory",
+            str(200 * 1024 * 1024),
+            "--dashboard-agent-listen-port",
+            str(free_port()),
+        ]
+        p = subprocess.run(
+            cmd, env=renv.env, capture_output=True, text=True, timeout=120, cwd=renv.dir
+        )
         if p.returncode != 0:
             raise RuntimeError(f"ray start failed ({p.returncode}):\n{p.stdout}\n{p.stderr}")
 
@@ -213,9 +249,14 @@ class RayHead:
 def start_train(renv: RayEnv, args: list[str], log: Path) -> subprocess.Popen:
     """``python -m ddfg.cli train ...`` in its own session (a Ctrl-C goes to its group)."""
     f = open(log, "w")
-    return subprocess.Popen([sys.executable, "-m", "ddfg.cli", "train", *args], env=renv.env,
-                            cwd=ROOT, stdout=f, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "ddfg.cli", "train", *args],
+        env=renv.env,
+        cwd=ROOT,
+        stdout=f,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
 
 def stop_proc(p: subprocess.Popen) -> None:
@@ -230,8 +271,9 @@ def stop_proc(p: subprocess.Popen) -> None:
 class Observer:
     """A Zenoh client of the learner: episodes and stats per actor, liveliness changes."""
 
-    def __init__(self, run: str, port: int, proc: subprocess.Popen, log: Path,
-                 timeout_s: float = 120):
+    def __init__(
+        self, run: str, port: int, proc: subprocess.Popen, log: Path, timeout_s: float = 120
+    ):
         from protocol import Stats, decode, keys
         from protocol.transport import ZenohTransport
 
@@ -242,11 +284,13 @@ class Observer:
         self._lock = threading.Lock()
         # open only once the learner listens (an open retrying against nothing holds a lock)
         if not wait_until(lambda: port_listening(port) or proc.poll() is not None, timeout_s):
-            raise AssertionError(f"the learner did not listen on {port} in {timeout_s}s:\n"
-                                 f"{log.read_text()[-3000:]}")
+            raise AssertionError(
+                f"the learner did not listen on {port} in {timeout_s}s:\n{log.read_text()[-3000:]}"
+            )
         if proc.poll() is not None:
-            raise AssertionError(f"ddfg train exited early ({proc.returncode}):\n"
-                                 f"{log.read_text()[-3000:]}")
+            raise AssertionError(
+                f"ddfg train exited early ({proc.returncode}):\n{log.read_text()[-3000:]}"
+            )
 
         def on_stats(key: str, data: bytes) -> None:
             try:
@@ -263,11 +307,17 @@ class Observer:
 
         def on_alive(key: str, alive: bool) -> None:
             with self._lock:
-                self.alive.append((time.monotonic(), key.rsplit("/", 2)[-2] + "/"
-                                   + key.rsplit("/", 1)[-1], alive))
+                self.alive.append(
+                    (time.monotonic(), key.rsplit("/", 2)[-2] + "/" + key.rsplit("/", 1)[-1], alive)
+                )
 
-        self.t = ZenohTransport(mode="client", connect=f"tcp/127.0.0.1:{port}",
-                                connect_deadline_s=20, retry_initial_s=0.2, retry_max_s=0.5)
+        self.t = ZenohTransport(
+            mode="client",
+            connect=f"tcp/127.0.0.1:{port}",
+            connect_deadline_s=20,
+            retry_initial_s=0.2,
+            retry_max_s=0.5,
+        )
         self.t.open()
         self.t.subscribe(keys.stats_all(run), on_stats)
         self.t.subscribe(keys.episodes_all(run), on_episode)

@@ -61,14 +61,19 @@ class FakeHandle:
 
 
 def test_watch_restarts_failed_runs_remakes_dead_actors_and_leaves_finished_ones(monkeypatch):
-    fake = FakeRay({0: [RuntimeError("no weights"), RuntimeError("again"), None],
-                    1: [RayActorError("node lost"), None]})
+    fake = FakeRay(
+        {
+            0: [RuntimeError("no weights"), RuntimeError("again"), None],
+            1: [RayActorError("node lost"), None],
+        }
+    )
 
     class FakeCls:
         def options(self, **opts):
             def remote(cfg_dict, i):
                 fake.made.append((i, opts["name"]))
                 return FakeHandle(fake, i)
+
             return types.SimpleNamespace(remote=remote)
 
     monkeypatch.setattr(L, "_import_ray", lambda: fake)
@@ -85,7 +90,10 @@ def test_watch_restarts_failed_runs_remakes_dead_actors_and_leaves_finished_ones
     assert group.finished == {0, 1}
     assert group.retries == {0: 2, 1: 1}
     # actor 1 was made anew under a new name; actor 0 kept its actor
-    assert fake.made == [(0, "ddfg-sup-actor-0"), (1, "ddfg-sup-actor-1"),
-                         (1, "ddfg-sup-actor-1-1")]
+    assert fake.made == [
+        (0, "ddfg-sup-actor-0"),
+        (1, "ddfg-sup-actor-1"),
+        (1, "ddfg-sup-actor-1-1"),
+    ]
     assert len(fake.killed) == 3  # the dead actor 1, then both at stop
     assert not fake.scripts[0] and not fake.scripts[1]

@@ -81,9 +81,17 @@ def _run_to_end(renv: RayEnv, args: list[str], tmp_path, run: str, zport: int):
 @pytest.mark.timeout(200)
 def test_train_on_a_ray_head_finishes_and_leaves_the_cluster_clean(head, tmp_path):
     run, zport, budget = "rayhead", free_port(), 1500
-    args = ["--ray-address", head.address, "run.mode=ray", *TINY, f"run.id={run}",
-            f"run.dir={tmp_path / 'run'}", f"run.total_env_steps={budget}", "metrics.port=0",
-            f"transport.listen=tcp/127.0.0.1:{zport}"]
+    args = [
+        "--ray-address",
+        head.address,
+        "run.mode=ray",
+        *TINY,
+        f"run.id={run}",
+        f"run.dir={tmp_path / 'run'}",
+        f"run.total_env_steps={budget}",
+        "metrics.port=0",
+        f"transport.listen=tcp/127.0.0.1:{zport}",
+    ]
     t0 = time.monotonic()
     obs, log = _run_to_end(head.renv, args, tmp_path, run, zport)
     print(f"ray head run: {time.monotonic() - t0:.1f}s")
@@ -98,9 +106,17 @@ def test_train_on_a_ray_head_finishes_and_leaves_the_cluster_clean(head, tmp_pat
 @pytest.mark.timeout(200)
 def test_killed_actor_restarts_and_ctrl_c_stops_the_run(head, tmp_path):
     run, zport, mport = "rayrestart", free_port(), free_port()
-    args = ["--ray-address", head.address, "run.mode=ray", *TINY, f"run.id={run}",
-            f"run.dir={tmp_path / 'run'}", "run.total_env_steps=10000000",
-            f"metrics.port={mport}", f"transport.listen=tcp/127.0.0.1:{zport}"]
+    args = [
+        "--ray-address",
+        head.address,
+        "run.mode=ray",
+        *TINY,
+        f"run.id={run}",
+        f"run.dir={tmp_path / 'run'}",
+        "run.total_env_steps=10000000",
+        f"metrics.port={mport}",
+        f"transport.listen=tcp/127.0.0.1:{zport}",
+    ]
     log = tmp_path / "train.log"
     proc = start_train(head.renv, args, log)
     obs = None
@@ -125,14 +141,18 @@ def test_killed_actor_restarts_and_ctrl_c_stops_the_run(head, tmp_path):
         ev = [(k, alive) for t, k, alive in obs.events() if t >= t_kill]
         gone = [k for k, alive in ev if not alive and k.startswith("actor/")]
         assert gone, ev
-        assert (gone[0], True) in ev[ev.index((gone[0], False)):], ev  # the same id is back
+        assert (gone[0], True) in ev[ev.index((gone[0], False)) :], ev  # the same id is back
         after = head.renv.actor_pids()
         assert len(after) == 2 and before[0] not in after, (before, after)
         # training goes on, with episodes from both actors
         steps0, n_ep = scrape(mport, "ddfg_env_steps_total") or 0, obs.episode_counts()
         progressed = wait_until(
-            lambda: (scrape(mport, "ddfg_env_steps_total") or 0) >= steps0 + 200
-            and all(obs.episode_counts().get(a, 0) > n_ep.get(a, 0) + 1 for a in BOTH), 20)
+            lambda: (
+                (scrape(mport, "ddfg_env_steps_total") or 0) >= steps0 + 200
+                and all(obs.episode_counts().get(a, 0) > n_ep.get(a, 0) + 1 for a in BOTH)
+            ),
+            20,
+        )
 
         # Ctrl-C: the whole foreground group gets SIGINT
         os.killpg(proc.pid, signal.SIGINT)
@@ -155,9 +175,15 @@ def test_train_on_a_local_ray_instance_and_shut_it_down(tmp_path):
     renv = RayEnv()  # no cluster recorded in its temp dir: train_ray starts a local one
     try:
         run, zport, budget = "raylocal", free_port(), 1500
-        args = ["run.mode=ray", *TINY, f"run.id={run}", f"run.dir={tmp_path / 'run'}",
-                f"run.total_env_steps={budget}", "metrics.port=0",
-                f"transport.listen=tcp/127.0.0.1:{zport}"]
+        args = [
+            "run.mode=ray",
+            *TINY,
+            f"run.id={run}",
+            f"run.dir={tmp_path / 'run'}",
+            f"run.total_env_steps={budget}",
+            "metrics.port=0",
+            f"transport.listen=tcp/127.0.0.1:{zport}",
+        ]
         t0 = time.monotonic()
         obs, log = _run_to_end(renv, args, tmp_path, run, zport)
         print(f"local ray run: {time.monotonic() - t0:.1f}s")
@@ -176,9 +202,17 @@ def test_a_sigkilled_driver_takes_its_actors_but_not_the_cluster(head, tmp_path)
     """The learner lives in the driver: SIGKILL it (no finally, no atexit) and Ray ends the
     actors it owned (they are not detached) within seconds; the cluster stays up."""
     run, zport = "raydriverkill", free_port()
-    args = ["--ray-address", head.address, "run.mode=ray", *TINY, f"run.id={run}",
-            f"run.dir={tmp_path / 'run'}", "run.total_env_steps=10000000", "metrics.port=0",
-            f"transport.listen=tcp/127.0.0.1:{zport}"]
+    args = [
+        "--ray-address",
+        head.address,
+        "run.mode=ray",
+        *TINY,
+        f"run.id={run}",
+        f"run.dir={tmp_path / 'run'}",
+        "run.total_env_steps=10000000",
+        "metrics.port=0",
+        f"transport.listen=tcp/127.0.0.1:{zport}",
+    ]
     log = tmp_path / "train.log"
     proc = start_train(head.renv, args, log)
     obs = None
@@ -209,9 +243,15 @@ def test_a_sigkilled_driver_takes_the_local_ray_instance_it_started(tmp_path):
     renv = RayEnv()
     try:
         run, zport = "raylocalkill", free_port()
-        args = ["run.mode=ray", *TINY, f"run.id={run}", f"run.dir={tmp_path / 'run'}",
-                "run.total_env_steps=10000000", "metrics.port=0",
-                f"transport.listen=tcp/127.0.0.1:{zport}"]
+        args = [
+            "run.mode=ray",
+            *TINY,
+            f"run.id={run}",
+            f"run.dir={tmp_path / 'run'}",
+            "run.total_env_steps=10000000",
+            "metrics.port=0",
+            f"transport.listen=tcp/127.0.0.1:{zport}",
+        ]
         log = tmp_path / "train.log"
         proc = start_train(renv, args, log)
         obs = None

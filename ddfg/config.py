@@ -140,11 +140,12 @@ class AlgoConfig:
     """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
     under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
     behind the paper's curves). false: V trains on detached states, its own optimiser."""
-    td_over_weight: float = 1.0
+    td_over_weight: float = 0.1
     """Weight of the squared TD error where Q_tot lies above its target (1: plain MSE, the
-    paper). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the failures of
-    a miscoordinated joint action pull its value down slower than its successes lift it,
-    so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w))."""
+    paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
+    failures of a miscoordinated joint action pull its value down slower than its successes
+    lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
+    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the

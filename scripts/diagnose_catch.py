@@ -68,6 +68,7 @@ def main() -> None:
     prev = torch.full((args.episodes, N), -1)
     n_sit = n_greedy_catch = n_prefer = n_factor = 0
     gaps, parts = [], {}
+    live = np.ones(args.episodes, dtype=bool)  # episodes still running (all caught: done)
     for _t in range(cfg.env.max_steps):
         with torch.no_grad():
             h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
@@ -80,6 +81,8 @@ def main() -> None:
             q_greedy = f.value_at(greedy)
         apos, ppos, palive = env.agent_positions, env.prey_positions, env.prey_alive
         for b in range(args.episodes):
+            if not live[b]:
+                continue
             for p in range(ppos.shape[1]):
                 if not palive[b, p]:
                     continue
@@ -104,6 +107,11 @@ def main() -> None:
                 n_factor += bool(cols.any())
         act = greedy.numpy()
         obs, st, avail, _, term, trunc = env.step(act)
+        live &= ~(np.asarray(term) | np.asarray(trunc))
+        if not live.any():
+            break
+        if (~live).any():  # a finished env is reset (and ignored) to keep the batch going
+            obs, st, avail = env.reset(mask=~live)
         obs, st, avail = obs.copy(), st.copy(), avail.copy()
         hidden, prev = hidden_new, greedy.clone()
     out = {

@@ -23,7 +23,7 @@ from doc_sections import replace_section  # noqa: E402
 ARMS = [
     (
         "uniform graph",
-        "`algo.graph_policy=random` (the default from now on)",
+        "`algo.graph_policy=random` (the default graph), plain MSE (`algo.td_over_weight=1`)",
         ["uni-p1-s1", "uni-p1-s2"],
     ),
     (
@@ -42,6 +42,17 @@ ARMS = [
         "paper-code, its max-plus acting",
         "`--config paper-code.yaml` (processes mode), `algo.maxplus_variant=paper_code_acting`",
         ["pcv3-s1", "pcv3-s2"],
+    ),
+    (
+        "paper-code, one env stepped synchronously",
+        "`--config paper-code.yaml` as it is (local mode, 1 env), "
+        "`algo.maxplus_variant=paper_code_acting`; stopped at 116k / 86k",
+        ["pcloc-s1", "pcloc-s2"],
+    ),
+    (
+        "uniform + optimistic Q loss",
+        "`algo.td_over_weight=0.1` (the default now)",
+        ["opt01-s0", "opt01-s1", "opt01-s2"],
     ),
 ]
 
@@ -96,8 +107,8 @@ def main() -> None:
         f"{table}\n\nThe paper's statistic at the same budget (`ddfg compare --paper "
         f"p=-1_r=0 --max-steps 300000 --group ...`; `docs/fidelity_p-1_300k.png`: mean "
         f"and min-max band over seeds):\n\n{cmp.strip()}\n\nRaw lines: "
-        f"`docs/fidelity/NAME_metrics.jsonl`. One or two seeds per arm: anecdotes, "
-        f"though every arm's seeds agree."
+        f"`docs/fidelity/NAME_metrics.jsonl`. One to three seeds per arm (one seed is an "
+        f"anecdote); within each arm the seeds agree."
     )
     replace_section(
         ROOT / "docs" / "fidelity.md", "<!-- arms-table -->", "<!-- /arms-table -->", text

@@ -69,7 +69,7 @@ algo:
   time_limit_terminal: false # true: the step limit ends the TD target (paper's code)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
-  td_over_weight: 1.0        # < 1: optimistic Q loss (TD errors where Q_tot > target weigh less)
+  td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)
   # family-specific (an error to change for another algo.name; see README)
   mixing_embed: 32           # qmix, cw_qmix, ow_qmix, qplex, qtran: mixer width

@@ -28,10 +28,14 @@ def test_yaml_sets_dcg_defaults():
 
 
 def _pair(symmetric=True):
-    """dcg and ddfg(full, mean scaling, 8 rounds) holding the same weights."""
+    """dcg and ddfg(full, mean scaling, 8 rounds, the plain MSE Q loss of DCG) holding the
+    same weights."""
     torch.manual_seed(0)
     dcg, batch = tiny_batch(C.load_config(None, TINY + ["algo.name=dcg"]))
-    cfg = C.load_config(None, TINY + ["algo.graph_policy=full", "algo.maxplus_iterations=8"])
+    cfg = C.load_config(
+        None,
+        TINY + ["algo.graph_policy=full", "algo.maxplus_iterations=8", "algo.td_over_weight=1"],
+    )
     assert cfg.algo.qtot_scaling == "mean"
     ddfg = build(cfg, env_spec(cfg))
     for net in (ddfg.net, ddfg.target):

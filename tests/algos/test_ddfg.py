@@ -10,7 +10,10 @@ from ddfg import config as C
 from ddfg.runner import train_local
 from tests.algos.helpers import TINY, greedy_joint_action, matrix_game, tiny_batch
 
-RO_GAME = matrix_game(2000, 1500, "algo.n_factors=2", "eval.graph=mode", "run.seed=0")
+# the paper's plain MSE loss: the claim is about the factors, not the optimistic loss
+RO_GAME = matrix_game(
+    2000, 1500, "algo.n_factors=2", "eval.graph=mode", "run.seed=0", "algo.td_over_weight=1"
+)
 
 
 @pytest.mark.slow

@@ -233,7 +233,14 @@ def test_vdn_equals_ddfg_without_sampled_factors():
     with mean it is VDN whose head is divided by N."""
     cfg_v = tiny("vdn", "algo.lr_q=0.001")
     cfg_d = C.load_config(
-        None, TINY_HOPP + ["algo.graph_policy=none", "algo.qtot_scaling=sum", "algo.lr_q=0.001"]
+        None,
+        TINY_HOPP
+        + [
+            "algo.graph_policy=none",
+            "algo.qtot_scaling=sum",
+            "algo.lr_q=0.001",
+            "algo.td_over_weight=1",  # VDN's plain MSE loss
+        ],
     )
     spec = env_spec(cfg_v)
     torch.manual_seed(0)

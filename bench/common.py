@@ -150,6 +150,20 @@ def _busy_s() -> float:
     return (v[0] + v[1] + v[2] + v[5] + v[6]) / os.sysconf("SC_CLK_TCK")
 
 
+def fmt(v: float) -> str:
+    """A figure for the tables: thousands separated, 3 significant digits or so."""
+    a = abs(v)
+    if a == 0:
+        return "0"
+    if a >= 1000:
+        return f"{v:,.0f}"
+    if a >= 10:
+        return f"{v:.1f}"
+    if a >= 1:
+        return f"{v:.2f}"
+    return f"{v:.3f}"
+
+
 # --- child processes -------------------------------------------------------------------------
 
 
@@ -174,9 +188,15 @@ def read_records(path: str) -> list[dict]:
 
 
 def run_child(
-    module: str, args: list[str], *, timeout: float = 300.0, env: dict | None = None
+    module: str,
+    args: list[str],
+    *,
+    timeout: float = 300.0,
+    env: dict | None = None,
+    cwd: str | os.PathLike | None = None,
 ) -> list[dict]:
-    """Run ``python -m module *args --out FILE`` and return the records it wrote.
+    """Run ``python -m module *args --out FILE`` (in ``cwd``, default this process's) and
+    return the records it wrote.
 
     The child's stdout/stderr go to this process's stderr. Raises RuntimeError (with the
     tail of its output) when it fails or times out.
@@ -188,7 +208,7 @@ def run_child(
         child_env = {**os.environ, **(env or {})}
         try:
             proc = subprocess.run(
-                cmd, env=child_env, capture_output=True, text=True, timeout=timeout
+                cmd, env=child_env, capture_output=True, text=True, timeout=timeout, cwd=cwd
             )
         except subprocess.TimeoutExpired as e:
             raise RuntimeError(f"{' '.join(cmd[2:])}: timed out after {timeout:.0f} s") from e

@@ -36,7 +36,7 @@ from importlib import metadata
 from pathlib import Path
 
 from bench import side_by_side
-from bench.common import JsonReport, run_child
+from bench.common import JsonReport, fmt, run_child
 
 MODULES = [
     "bench_env",
@@ -203,19 +203,6 @@ def machine() -> dict:
 
 
 # --- rendering -------------------------------------------------------------------------------
-
-
-def fmt(v: float) -> str:
-    a = abs(v)
-    if a == 0:
-        return "0"
-    if a >= 1000:
-        return f"{v:,.0f}"
-    if a >= 10:
-        return f"{v:.1f}"
-    if a >= 1:
-        return f"{v:.2f}"
-    return f"{v:.3f}"
 
 
 def check(rec: dict) -> tuple[str, str]:

@@ -13,14 +13,13 @@ markers, and a plain ``make bench`` keeps it.
 
 from __future__ import annotations
 
-import json
-import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench.common import fmt, run_child
 
 ROOT = Path(__file__).resolve().parent.parent
 START, END = "<!-- side-by-side:start -->", "<!-- side-by-side:end -->"
@@ -69,25 +68,9 @@ def better_ratio(base: float, new: float, unit: str) -> float | None:
 
 def run_child_in(tree: Path, name: str, timeout: float) -> list[dict]:
     """``python -m bench.run_all --child NAME`` with ``tree``'s code; its records."""
-    fd, out = tempfile.mkstemp(prefix="ddfg-sbs-", suffix=".jsonl")
-    os.close(fd)
-    try:
-        env = {**os.environ, "PYTHONPATH": str(tree)}
-        proc = subprocess.run(
-            [sys.executable, "-m", "bench.run_all", "--child", name, "--out", out],
-            cwd=tree,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
-        if proc.returncode != 0:
-            tail = "\n".join((proc.stderr or "").strip().splitlines()[-10:])
-            raise RuntimeError(f"{name} in {tree} exited {proc.returncode}:\n{tail}")
-        with open(out) as f:
-            return [json.loads(line) for line in f if line.strip()]
-    finally:
-        os.unlink(out)
+    return run_child(
+        "bench.run_all", ["--child", name], timeout=timeout, env={"PYTHONPATH": str(tree)}, cwd=tree
+    )
 
 
 def join(rounds: dict[str, list[list[dict]]]) -> list[dict]:
@@ -164,7 +147,7 @@ def run(
                 t = time.perf_counter()
                 try:
                     per[which].append(run_child_in(path, name, timeouts.get(name, default_timeout)))
-                except (RuntimeError, subprocess.TimeoutExpired) as e:
+                except RuntimeError as e:
                     errors.append(f"{which}: {e}")
                 walls[which].append(time.perf_counter() - t)
         result["modules"][name] = {
@@ -173,15 +156,6 @@ def run(
             "wall_s": {k: sum(v) for k, v in walls.items()},
         }
     return result
-
-
-def _fmt(v: float) -> str:
-    a = abs(v)
-    if a >= 1000:
-        return f"{v:,.0f}"
-    if a >= 10:
-        return f"{v:.1f}"
-    return f"{v:.3g}"
 
 
 def render(res: dict, machine: dict) -> str:
@@ -211,7 +185,7 @@ def render(res: dict, machine: dict) -> str:
             for r in m["rows"]:
                 ratio = "" if r["better"] is None else f"{r['better']:.2f}"
                 lines.append(
-                    f"| `{r['name']}` | {_fmt(r['base'])} | {_fmt(r['new'])} | "
+                    f"| `{r['name']}` | {fmt(r['base'])} | {fmt(r['new'])} | "
                     f"{r['unit']} | {ratio} |"
                 )
         lines.append("")

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from ddfg.algos.base import Policy
+from ddfg.schedule import linear
 
 
 @dataclass
@@ -41,13 +42,7 @@ class EpisodeRecord:
 
 def linear_epsilon(start: float, finish: float, anneal_steps: int) -> Callable[[int], float]:
     """Epsilon by global env steps, linear from start to finish over anneal_steps."""
-
-    def eps(env_steps: int) -> float:
-        if env_steps >= anneal_steps:
-            return finish
-        return start + env_steps / max(1, anneal_steps) * (finish - start)
-
-    return eps
+    return linear(start, finish, anneal_steps)
 
 
 class ActorWorker:

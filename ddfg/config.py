@@ -146,6 +146,12 @@ class AlgoConfig:
     failures of a miscoordinated joint action pull its value down slower than its successes
     lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
     the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
+    td_over_weight_finish: float | None = None
+    """Anneal td_over_weight linearly to this value (null: keep it constant) over
+    td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
+    catches, then (towards 1) unbiased values that stop paying for failed attempts."""
+    td_over_anneal_start: int = 0
+    td_over_anneal_steps: int = 0
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the
@@ -210,6 +216,9 @@ ALGO_KEYS: dict[str, set[str]] = {
             "graph_train_start",
             "maxplus_variant",
             "td_over_weight",
+            "td_over_weight_finish",
+            "td_over_anneal_start",
+            "td_over_anneal_steps",
         )
     },
     "cp_rank": _CG,
@@ -506,6 +515,13 @@ def validate(cfg: Config) -> None:
     check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
     check(a.graph_init_gain >= 0, "algo.graph_init_gain", "must be >= 0")
     check(0 < a.td_over_weight <= 1, "algo.td_over_weight", "must be in (0, 1]")
+    check(
+        a.td_over_weight_finish is None or 0 < a.td_over_weight_finish <= 1,
+        "algo.td_over_weight_finish",
+        "must be null or in (0, 1]",
+    )
+    check(a.td_over_anneal_start >= 0, "algo.td_over_anneal_start", "must be >= 0")
+    check(a.td_over_anneal_steps >= 0, "algo.td_over_anneal_steps", "must be >= 0")
     check(a.graph_train_start >= 0, "algo.graph_train_start", "must be >= 0")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")

@@ -100,6 +100,7 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
+        self.algo.set_env_steps(self.env_steps)
         if (
             self.graph_buffer is not None
             and len(self.graph_buffer) > 0

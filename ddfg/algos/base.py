@@ -107,6 +107,9 @@ class Algorithm:
         """One gradient step on a batch of episodes from the Q replay."""
         raise NotImplementedError
 
+    def set_env_steps(self, env_steps: int) -> None:
+        """The learner's env-step count before each round, for schedules (default: none)."""
+
     def graph_update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         """Train the graph policy on the on-policy graph buffer (if the family has one)."""
         return {}

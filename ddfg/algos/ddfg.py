@@ -30,6 +30,7 @@ from ddfg.graph_policy import (
 )
 from ddfg.maxplus import max_plus, max_plus_paper_code
 from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
+from ddfg.schedule import linear
 
 
 def full_pairwise(n_agents: int) -> Tensor:
@@ -216,6 +217,11 @@ class DDFG(Algorithm):
         self.uses_graph_buffer = self.g_opt is not None
         self._q_params = q_params
         self.last_target_update = 0
+        w1 = a.td_over_weight if a.td_over_weight_finish is None else a.td_over_weight_finish
+        self._td_over_schedule = linear(
+            a.td_over_weight, w1, a.td_over_anneal_steps, a.td_over_anneal_start
+        )
+        self.td_over_weight = a.td_over_weight  # set_env_steps moves it along the schedule
 
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
@@ -270,8 +276,9 @@ class DDFG(Algorithm):
             v_next, _ = factor_v(self.target_v, h_t, groups, f.n_factors, f.scale)
             y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
         td = q - y
-        if a.td_over_weight != 1.0:  # optimistic: overestimates (td > 0) weigh less
-            loss_q = masked_mean(torch.where(td > 0, a.td_over_weight, 1.0) * td.pow(2), mask)
+        w_over = self.td_over_weight
+        if w_over != 1.0:  # optimistic: overestimates (td > 0) weigh less
+            loss_q = masked_mean(torch.where(td > 0, w_over, 1.0) * td.pow(2), mask)
         else:
             loss_q = masked_mean(td.pow(2), mask)
         h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
@@ -293,7 +300,11 @@ class DDFG(Algorithm):
             "loss_v": loss_v.item(),
             "grad_norm_q": float(gn),
             "q_taken_mean": masked_mean(q.detach(), mask).item(),
+            "td_over_weight": w_over,
         }
+
+    def set_env_steps(self, env_steps: int) -> None:
+        self.td_over_weight = self._td_over_schedule(env_steps)
 
     def graph_active(self, env_steps: int) -> bool:
         return self.g_opt is not None and env_steps >= self.cfg.algo.graph_train_start

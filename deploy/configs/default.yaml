@@ -70,6 +70,9 @@ algo:
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)
+  td_over_weight_finish: null  # anneal td_over_weight linearly to this (null: constant) ...
+  td_over_anneal_start: 0    # ... from this env step ...
+  td_over_anneal_steps: 0    # ... over this many env steps
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)
   # family-specific (an error to change for another algo.name; see README)
   mixing_embed: 32           # qmix, cw_qmix, ow_qmix, qplex, qtran: mixer width

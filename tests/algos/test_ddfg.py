@@ -8,7 +8,8 @@ import torch
 
 from ddfg import config as C
 from ddfg.runner import train_local
-from tests.algos.helpers import TINY, greedy_joint_action, matrix_game, tiny_batch
+from learner.metrics import read_jsonl
+from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
 
 # the paper's plain MSE loss: the claim is about the factors, not the optimistic loss
 RO_GAME = matrix_game(
@@ -132,3 +133,63 @@ def test_td_over_weight_fits_an_upper_expectile_of_the_same_targets():
     assert taken[0.25] > taken[1.0], taken
     with pytest.raises(ValueError, match="algo.td_over_weight"):
         C.load_config(None, ["algo.td_over_weight=0"])
+
+
+def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
+    """``algo.td_over_weight_finish``: the weight moves linearly from td_over_weight to the
+    finish over the anneal window, by the env steps the learner has received; once there,
+    the Q loss is exactly the loss of a run configured with the finish weight."""
+    sched = [
+        *TINY,
+        "algo.graph_policy=random",
+        "algo.td_over_weight=0.1",
+        "algo.td_over_weight_finish=1",
+        "algo.td_over_anneal_start=1000",
+        "algo.td_over_anneal_steps=1000",
+    ]
+    torch.manual_seed(0)
+    algo, batch = tiny_batch(C.load_config(None, sched))
+    state = {k: v.clone() for k, v in algo.net.state_dict().items()}
+    weights = {}
+    for steps in (0, 999, 1500, 2000, 10**6):
+        algo.set_env_steps(steps)
+        weights[steps] = algo.update(batch)["td_over_weight"]
+        algo.net.load_state_dict(state)
+    assert weights[0] == weights[999] == pytest.approx(0.1)
+    assert weights[1500] == pytest.approx(0.55)
+    assert weights[2000] == weights[10**6] == pytest.approx(1.0)
+    algo, _ = tiny_batch(C.load_config(None, sched))
+    plain, _ = tiny_batch(
+        C.load_config(None, [*TINY, "algo.graph_policy=random", "algo.td_over_weight=1"])
+    )
+    plain.load_state_dict(algo.state_dict())
+    algo.set_env_steps(5000)
+    assert algo.update(batch)["loss_q"] == pytest.approx(plain.update(batch)["loss_q"], rel=1e-6)
+    with pytest.raises(ValueError, match="algo.td_over_weight_finish"):
+        C.load_config(None, ["algo.td_over_weight_finish=1.5"])
+
+
+def test_a_local_run_logs_the_annealed_weight(tmp_path):
+    """The learner hands its env-step count to the algorithm before each round: a local run
+    whose anneal ends early logs td_over_weight rising to the finish in metrics.jsonl."""
+    cfg = C.load_config(
+        None,
+        [
+            *LOCAL_HOPP,
+            "replay.batch_episodes=4",
+            "algo.graph_policy=random",
+            "algo.td_over_weight=0.2",
+            "algo.td_over_weight_finish=0.6",
+            "algo.td_over_anneal_steps=2000",
+            "run.total_env_steps=3000",
+            f"run.dir={tmp_path / 'run'}",
+        ],
+    )
+    train_local(cfg)
+    w = [
+        r["td_over_weight"]
+        for r in read_jsonl(tmp_path / "run" / "metrics.jsonl")
+        if "td_over_weight" in r
+    ]
+    assert w[0] < 0.6 and w[-1] == pytest.approx(0.6), w
+    assert w == sorted(w)

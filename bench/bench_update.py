@@ -94,7 +94,7 @@ def staged_update(algo, batch) -> dict[str, float]:
     import torch
     from torch import nn
 
-    from ddfg.algos.ddfg import masked_mean, prev_actions
+    from ddfg.algos.ops import masked_mean, prev_actions, td_loss
     from ddfg.factors import build_factors, factor_v, group
     from ddfg.maxplus import max_plus
 
@@ -142,7 +142,7 @@ def staged_update(algo, batch) -> dict[str, float]:
         v_next, _ = factor_v(algo.target_v, h_t, groups, f.n_factors, f.scale)
         y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
         mark()
-    loss_q = masked_mean((q - y).pow(2), mask)
+    loss_q = td_loss(q, y, mask, algo.td_over_weight)
     algo.q_opt.zero_grad(set_to_none=True)
     loss_q.backward()
     mark()
@@ -164,7 +164,7 @@ def graph_prep(algo, batch) -> None:
     V_j, GAE), re-traced with the same calls; the rest is the PPO epochs."""
     import torch
 
-    from ddfg.algos.ddfg import gae, masked_mean, prev_actions
+    from ddfg.algos.ops import gae, masked_mean, prev_actions
     from ddfg.factors import build_factors, factor_v, group
 
     a, net = algo.cfg.algo, algo.net

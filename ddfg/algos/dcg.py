@@ -24,7 +24,8 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
-from ddfg.algos.ddfg import full_pairwise, masked_mean, prev_actions
+from ddfg.algos.ddfg import full_pairwise
+from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.coordination import pair_index
 from ddfg.factors import FactorGroup, Factors, build_factors, group
 from ddfg.maxplus import max_plus

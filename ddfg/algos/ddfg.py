@@ -18,6 +18,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.ops import gae, masked_mean, prev_actions, td_loss
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
     GraphPolicy,
@@ -162,27 +163,6 @@ class DDFGPolicy(Policy):
         return ActOut(actions=actions, hidden=hidden, adjacency=adj, logp=logp)
 
 
-def prev_actions(actions: Tensor) -> Tensor:
-    """actions Long[B, T, N] -> previous actions Long[B, T+1, N] (-1 at t=0)."""
-    B, T, N = actions.shape
-    return torch.cat([torch.full((B, 1, N), -1, dtype=actions.dtype), actions], dim=1)
-
-
-def gae(delta: Tensor, mask: Tensor, discount: Tensor | float) -> Tensor:
-    """adv_t = delta_t + discount * adv_{t+1} within each episode. delta [B,T,M], mask [B,T]."""
-    adv = torch.zeros_like(delta)
-    running = torch.zeros_like(delta[:, 0])
-    for t in range(delta.shape[1] - 1, -1, -1):
-        m = mask[:, t].unsqueeze(-1)
-        running = (delta[:, t] + discount * running) * m
-        adv[:, t] = running
-    return adv
-
-
-def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
-    return (x * mask).sum() / mask.sum().clamp(min=1.0)
-
-
 @register("ddfg")
 class DDFG(Algorithm):
     uses_graph_buffer = True
@@ -275,12 +255,8 @@ class DDFG(Algorithm):
             y = rewards + a.gamma * cont * q_next
             v_next, _ = factor_v(self.target_v, h_t, groups, f.n_factors, f.scale)
             y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
-        td = q - y
-        w_over = self.td_over_weight
-        if w_over != 1.0:  # optimistic: overestimates (td > 0) weigh less
-            loss_q = masked_mean(torch.where(td > 0, w_over, 1.0) * td.pow(2), mask)
-        else:
-            loss_q = masked_mean(td.pow(2), mask)
+        w_over = self.td_over_weight  # < 1: optimistic, overestimates weigh less
+        loss_q = td_loss(q, y, mask, w_over)
         h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
         v, _ = factor_v(self.vheads, h_v.reshape(G, N, H), groups, f.n_factors, f.scale)
         loss_v = masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), mask)

@@ -36,7 +36,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
-from ddfg.algos.ddfg import masked_mean, prev_actions
+from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.networks import AgentRNN
 
 MASKED_LOGIT = -1e9  # unavailable actions: softmax weight exactly 0, never an argmax

@@ -25,33 +25,9 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
 from ddfg.mixers import FeedForwardMixer, QMixer
 from ddfg.networks import AgentRNN, FactorHeads
-
-
-def masked_argmax(q: Tensor, avail: Tensor) -> Tensor:
-    """q [..., A], avail Bool[..., A] -> Long[...]; lowest index on ties, never unavailable."""
-    return torch.where(avail, q, float("-inf")).argmax(-1)
-
-
-def masked_max(q: Tensor, avail: Tensor) -> Tensor:
-    """q [..., A], avail Bool[..., A] -> the max over available actions [...]."""
-    return torch.where(avail, q, float("-inf")).amax(-1)
-
-
-def pick(q: Tensor, actions: Tensor) -> Tensor:
-    """q [..., A], actions Long[...] -> q at the actions [...]."""
-    return q.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-
-
-def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
-    return (x * mask).sum() / mask.sum().clamp(min=1.0)
-
-
-def prev_actions(actions: Tensor) -> Tensor:
-    """actions Long[B, T, N] -> previous actions Long[B, T+1, N] (-1 at t=0)."""
-    B, _, N = actions.shape
-    return torch.cat([torch.full((B, 1, N), -1, dtype=actions.dtype), actions], dim=1)
 
 
 class AgentQPolicy(Policy):

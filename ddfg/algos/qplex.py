@@ -17,7 +17,8 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.mixing import MixingAlgorithm, Step, masked_max, pick
+from ddfg.algos.mixing import MixingAlgorithm, Step
+from ddfg.algos.ops import masked_max, pick
 from ddfg.mixers import QPlexMixer
 
 

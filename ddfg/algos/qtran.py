@@ -19,7 +19,8 @@ import torch
 from torch import nn
 
 from ddfg.algos import register
-from ddfg.algos.mixing import MixingAlgorithm, Step, masked_mean, pick
+from ddfg.algos.mixing import MixingAlgorithm, Step
+from ddfg.algos.ops import masked_mean, pick
 from ddfg.mixers import QTranJointQ, QTranJointV
 
 

@@ -9,7 +9,7 @@ import torch
 
 from ddfg import config as C
 from ddfg.algos import build
-from ddfg.algos.ddfg import prev_actions
+from ddfg.algos.ops import prev_actions
 from ddfg.envs.registry import make_batch_env
 from ddfg.runner import env_spec
 from tests.algos.helpers import (

@@ -14,7 +14,7 @@ import torch
 
 from ddfg import config as C
 from ddfg.algos import build
-from ddfg.algos.mixing import masked_argmax, prev_actions
+from ddfg.algos.ops import masked_argmax, prev_actions
 from ddfg.algos.qplex import QPLEX
 from ddfg.envs.registry import make_batch_env
 from ddfg.factors import build_factors

@@ -1,0 +1,54 @@
+"""Tensor ops and losses the families share: pure functions of their inputs, no modules,
+no optimiser steps."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
+    """Mean of ``x`` over the entries where ``mask`` is 1 (0 when the mask is empty)."""
+    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def masked_argmax(q: Tensor, avail: Tensor) -> Tensor:
+    """q [..., A], avail Bool[..., A] -> Long[...]; lowest index on ties, never unavailable."""
+    return torch.where(avail, q, float("-inf")).argmax(-1)
+
+
+def masked_max(q: Tensor, avail: Tensor) -> Tensor:
+    """q [..., A], avail Bool[..., A] -> the max over available actions [...]."""
+    return torch.where(avail, q, float("-inf")).amax(-1)
+
+
+def pick(q: Tensor, actions: Tensor) -> Tensor:
+    """q [..., A], actions Long[...] -> q at the actions [...]."""
+    return q.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
+def prev_actions(actions: Tensor) -> Tensor:
+    """actions Long[B, T, N] -> previous actions Long[B, T+1, N] (-1 at t=0)."""
+    B, _, N = actions.shape
+    return torch.cat([torch.full((B, 1, N), -1, dtype=actions.dtype), actions], dim=1)
+
+
+def gae(delta: Tensor, mask: Tensor, discount: Tensor | float) -> Tensor:
+    """adv_t = delta_t + discount * adv_{t+1} within each episode. delta [B,T,M], mask [B,T]."""
+    adv = torch.zeros_like(delta)
+    running = torch.zeros_like(delta[:, 0])
+    for t in range(delta.shape[1] - 1, -1, -1):
+        m = mask[:, t].unsqueeze(-1)
+        running = (delta[:, t] + discount * running) * m
+        adv[:, t] = running
+    return adv
+
+
+def td_loss(q: Tensor, target: Tensor, mask: Tensor, over_weight: float = 1.0) -> Tensor:
+    """Masked mean squared TD error ``q - target`` (all [B, T]); errors where ``q`` lies above
+    its target weigh ``over_weight`` (1: plain MSE; below 1 the minimiser is the
+    1 / (1 + over_weight) expectile of the targets: an optimistic, hysteretic-style loss)."""
+    td = q - target
+    if over_weight == 1.0:
+        return masked_mean(td.pow(2), mask)
+    return masked_mean(torch.where(td > 0, over_weight, 1.0) * td.pow(2), mask)

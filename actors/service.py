@@ -61,7 +61,8 @@ class ActorService:
         stop: threading.Event | None = None,
     ):
         from ddfg.algos import build
-        from ddfg.runner import env_spec, make_actor
+        from ddfg.envs.registry import env_spec
+        from ddfg.rollout import make_actor
 
         self.cfg, self.actor_id, self.incarnation = cfg, actor_id, incarnation
         self.transport = transport
@@ -322,7 +323,7 @@ class ActorService:
 def run_actor(cfg: C.Config, actor_id: int, incarnation: int | None = None) -> None:
     """Entry point of an actor process."""
     torch.set_num_threads(1)
-    from ddfg.launch import stop_on_signals
+    from ddfg.lifecycle import stop_on_signals
 
     stop = stop_on_signals()
     if incarnation is None:

@@ -60,8 +60,8 @@ def training_steps_per_s(name: str, steps: int = TRAIN_STEPS) -> float:
     import tempfile
 
     from ddfg.config import load_config
-    from ddfg.runner import train_local
-    from learner.metrics import read_jsonl
+    from ddfg.records import read_jsonl
+    from launch.local import train_local
 
     with tempfile.TemporaryDirectory(prefix="ddfg-bench-envs-") as tmp:
         cfg = load_config(

@@ -74,7 +74,8 @@ def timed_learner_main(cfg_dict: dict, resume: bool, progress=None) -> None:
     import torch
 
     from ddfg import config as C
-    from ddfg.launch import _quiet_logging, check_ports, stop_on_signals
+    from ddfg.lifecycle import check_ports, stop_on_signals
+    from launch.processes import _quiet_logging
     from learner.service import LearnerService, learner_transport
 
     class TimedLearner(LearnerService):
@@ -119,7 +120,8 @@ def timed_actor_main(cfg_dict: dict, actor_id: int, incarnation: int) -> None:
 
     from actors.service import ActorService, actor_transport
     from ddfg import config as C
-    from ddfg.launch import _quiet_logging, stop_on_signals
+    from ddfg.lifecycle import stop_on_signals
+    from launch.processes import _quiet_logging
 
     class TimedActor(ActorService):
         applied: list = []
@@ -244,8 +246,8 @@ def drive(
     or ``--resume`` of the one there), so a soak is also the start of a real run.
     ``overrides``: extra ``key=value`` settings, for side-by-side trials of a setting."""
     from ddfg import config as C
-    from ddfg.launch import ProcessLauncher
-    from ddfg.runner import prepare_run
+    from launch.local import prepare_run
+    from launch.processes import ProcessLauncher
 
     tmp = Path(tempfile.mkdtemp(prefix="ddfg-bench-service-"))
     rec_dir = tmp / "records"

@@ -27,7 +27,7 @@ def default_setup(overrides: list[str] | None = None):
     """(cfg, spec) of the default config with the learned graph policy: HO-PP, N=9, A=6,
     M=25, Dmax=3."""
     from ddfg.config import load_config
-    from ddfg.runner import env_spec
+    from ddfg.envs.registry import env_spec
 
     cfg = load_config(None, [*LEARNED, *(overrides or [])])
     return cfg, env_spec(cfg)
@@ -44,8 +44,8 @@ def shape_note(cfg, spec) -> str:
 def make_worker(cfg, policy, n_envs: int = N_ENVS, seed: int = 0, epsilon=None):
     """An ``ActorWorker`` on ``n_envs`` HO-PP envs; epsilon defaults to the config's schedule
     (1.0 at the start of training: what a fresh actor runs)."""
-    from actors.worker import ActorWorker, linear_epsilon
     from ddfg.envs.registry import make_batch_env
+    from ddfg.rollout import ActorWorker, linear_epsilon
 
     a = cfg.algo
     if epsilon is None:

@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from learner.metrics import read_jsonl  # noqa: E402
+from ddfg.records import read_jsonl  # noqa: E402
 
 
 def eval_points(run_dir: str | Path) -> tuple[list[int], list[float], list[float]]:

@@ -110,7 +110,7 @@ class ProgressLine:
 def run_summary(run_dir: str | Path) -> str:
     """Run dir, env steps, wall time, final and best test return, where the curve and the
     checkpoint are: from the run's metrics.jsonl (what any mode leaves)."""
-    from learner.metrics import read_jsonl
+    from ddfg.records import read_jsonl
 
     run_dir = Path(run_dir)
     path = run_dir / "metrics.jsonl"

@@ -67,10 +67,11 @@ COPY ddfg /app/ddfg
 COPY protocol /app/protocol
 COPY actors /app/actors
 COPY learner /app/learner
+COPY launch /app/launch
 COPY deploy/configs /app/deploy/configs
 RUN pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
         --disable-pip-version-check -q -e /app \
- && python -m compileall -q /app/ddfg /app/protocol /app/actors /app/learner \
+ && python -m compileall -q /app/ddfg /app/protocol /app/actors /app/learner /app/launch \
  && ddfg --help >/dev/null
 USER ddfg
 # Warm numba's on-disk cache (~/.cache/numba) with a 200-step local run, so containers do not

@@ -15,14 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from actors.worker import evaluate_policy
 from ddfg import config as C
 from ddfg.envs.registry import make_batch_env
+from ddfg.records import JsonlLog
+from ddfg.rollout import evaluate_policy
 from ddfg.spec import EnvSpec
 from learner import checkpoint as ckpt
 from learner.ingest import Ingest
 from learner.learner import Learner
-from learner.metrics import JsonlLog, LearnerMetrics
+from learner.metrics import LearnerMetrics
 from protocol import encode, make_weights
 
 CHECKPOINT_FORMAT = "ddfg-checkpoint-1"

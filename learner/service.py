@@ -22,7 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ddfg import config as C
-from ddfg.launch import check_ports, metrics_addr
+from ddfg.lifecycle import check_ports, metrics_addr
 from learner.ingest import QUEUE_FULL
 from learner.loop import LearnerLoop
 from learner.metrics import LearnerMetrics
@@ -76,7 +76,7 @@ class LearnerService:
         self.queue: queue.Queue[bytes] = queue.Queue(maxsize=QUEUE_EPISODES)
         self.actors: set[str] = set()
         self._lock = threading.Lock()
-        from ddfg.runner import env_spec
+        from ddfg.envs.registry import env_spec
 
         rp = cfg.replay
         self.loop = LearnerLoop(
@@ -230,7 +230,7 @@ def run_learner(
 
     # oversubscribed OpenMP threads spin against the actors' cores: use what the run says
     torch.set_num_threads(cfg.run.torch_threads)
-    from ddfg.launch import stop_on_signals
+    from ddfg.lifecycle import stop_on_signals
 
     stop = stop_on_signals()
     check_ports(cfg)

@@ -116,7 +116,7 @@ class Episode(Message):
 
     @classmethod
     def from_record(cls, rec: Any, *, run: str, sender: str) -> Episode:
-        """From any object with the Episode attributes (``actors.worker.EpisodeRecord``)."""
+        """From any object with the Episode attributes (``ddfg.rollout.EpisodeRecord``)."""
         skip = ("run", "sender", "schema")
         names = [f.name for f in dataclasses.fields(cls) if f.name not in skip]
         return cls(run=run, sender=sender, **{n: getattr(rec, n) for n in names})

@@ -11,7 +11,7 @@ rev=$(git -C "$root" rev-parse --short HEAD)
 code=${CODE_DIR:-$root/../exp-$rev}
 [ -d "$code" ] || git -C "$root" worktree add --detach "$code" "$rev" >/dev/null
 mkdir -p "$root/runs"
-PYTHONPATH=$code nohup "$root/.venv/bin/python" -c "from ddfg.cli import main; main()" train \
+PYTHONPATH=$code nohup "$root/.venv/bin/python" -c "from launch.cli import main; main()" train \
     "$@" "run.dir=$root/runs/$name" run.progress=false checkpoint.keep_q_buffer=true \
     "transport.listen=tcp/127.0.0.1:$((7550 + slot))" "metrics.port=$((9150 + slot))" \
     >> "$root/runs/$name.log" 2>&1 &

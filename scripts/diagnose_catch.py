@@ -24,8 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from ddfg import config as C  # noqa: E402
 from ddfg.algos import build  # noqa: E402
-from ddfg.envs.registry import make_batch_env  # noqa: E402
-from ddfg.runner import env_spec  # noqa: E402
+from ddfg.envs.registry import (
+    env_spec,  # noqa: E402
+    make_batch_env,  # noqa: E402
+)
 from learner import checkpoint as ckpt  # noqa: E402
 
 CATCH = 5

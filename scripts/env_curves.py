@@ -25,8 +25,8 @@ from doc_sections import replace_section  # noqa: E402  (scripts/)
 
 from ddfg import config as C  # noqa: E402
 from ddfg.plot import plot_runs  # noqa: E402
-from ddfg.runner import train_local  # noqa: E402
-from learner.metrics import read_jsonl  # noqa: E402
+from ddfg.records import read_jsonl  # noqa: E402
+from launch.local import train_local  # noqa: E402
 
 ENVS = ("pursuit", "mpe_spread", "lbf", "rware")
 DOCS = ROOT / "docs"

@@ -89,7 +89,7 @@ def main() -> None:
     cmd = [
         sys.executable,
         "-m",
-        "ddfg.cli",
+        "launch.cli",
         "compare",
         "--paper",
         "p=-1_r=0",

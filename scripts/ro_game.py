@@ -27,7 +27,7 @@ from doc_sections import replace_section  # noqa: E402  (scripts/)
 
 from ddfg import config as C  # noqa: E402
 from ddfg.algos import known  # noqa: E402
-from ddfg.runner import greedy_first_actions, train_local  # noqa: E402
+from launch.local import greedy_first_actions, train_local  # noqa: E402
 
 COMMON = [
     "run.mode=local",

@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from ddfg.cli import main
 from ddfg.compare import PAPER_CURVES, first_above, last_share_mean, load_paper
+from launch.cli import main
 
 
 def _paper_csv(path, rows):

@@ -282,7 +282,7 @@ def test_an_unknown_algorithm_lists_the_known_ones():
 def test_every_registered_algorithm_has_its_yaml_and_builds():
     from ddfg.algos import build, known
     from ddfg.config import CONFIG_DIR
-    from ddfg.runner import env_spec
+    from ddfg.envs.registry import env_spec
 
     names = known()
     assert {

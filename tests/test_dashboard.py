@@ -8,7 +8,7 @@ import re
 from pathlib import Path
 
 from ddfg import config as C
-from ddfg.runner import env_spec
+from ddfg.envs.registry import env_spec
 from learner.ingest import Ingest
 from learner.learner import Learner
 from learner.metrics import LearnerMetrics

@@ -61,8 +61,8 @@ def test_actions_are_available_and_value_is_their_joint_value():
 def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
     from ddfg import config as C
     from ddfg.algos.ddfg import DDFGPolicy
+    from ddfg.envs.registry import env_spec
     from ddfg.graph_policy import sample_factor_graph
-    from ddfg.runner import env_spec
 
     cfg = C.load_config(
         None,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from learner.metrics import read_jsonl
+from ddfg.records import read_jsonl
 
 SMALL = [
     "run.mode=local",
@@ -22,7 +22,7 @@ SMALL = [
 
 def ddfg(*args, check=True) -> subprocess.CompletedProcess:
     p = subprocess.run(
-        [sys.executable, "-m", "ddfg.cli", *args], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "launch.cli", *args], capture_output=True, text=True, timeout=600
     )
     if check and p.returncode != 0:
         raise AssertionError(f"ddfg {' '.join(args)} failed:\n{p.stdout}\n{p.stderr}")
@@ -95,7 +95,7 @@ def test_checkpoint_of_another_config_is_refused(tmp_path):
     import torch
 
     from ddfg import config as C
-    from ddfg.runner import check_checkpoint_config
+    from launch.local import check_checkpoint_config
     from learner.checkpoint import CheckpointError
 
     cfg = C.load_config(None, ["run.mode=local"])

@@ -10,10 +10,15 @@ constructor, except ``env.kwargs.adapter`` (a mapping), which goes to ``BatchPar
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from ddfg.envs.batch_hopp import BatchHOPredatorPrey
 from ddfg.envs.matrix_game import BatchMatrixGame
 from ddfg.envs.pettingzoo_adapter import BatchParallelEnv, EnvAdapterError, load_factory
+from ddfg.spec import EnvSpec
+
+if TYPE_CHECKING:
+    from ddfg import config as C
 
 _HOPP_KEYS = (
     "grid_size",
@@ -251,3 +256,7 @@ def make_batch_env(env_cfg, n_envs: int, seed: int):
         return ENVS[env_cfg.name](env_cfg, n_envs, seed)
     except TypeError as e:  # an unexpected env.kwargs entry
         raise ValueError(f"env {env_cfg.name!r}: bad env.kwargs: {e}") from None
+
+
+def env_spec(cfg: C.Config) -> EnvSpec:
+    return EnvSpec.of(make_batch_env(cfg.env, 1, cfg.run.seed))

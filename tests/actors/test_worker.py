@@ -6,11 +6,10 @@ import numpy as np
 import torch
 
 from actors.sync import episode_bytes
-from actors.worker import ActorWorker, evaluate_policy, linear_epsilon
 from ddfg import config as C
 from ddfg.algos import build
-from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.rollout import ActorWorker, evaluate_policy, linear_epsilon
 from protocol import EpisodeSpec, decode, validate_episode
 
 TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15", "algo.n_factors=2"]

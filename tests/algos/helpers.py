@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
 from ddfg.algos import build
-from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec, greedy_first_actions, train_local
-from learner.metrics import read_jsonl
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.records import read_jsonl
+from ddfg.rollout import ActorWorker
+from launch.local import greedy_first_actions, train_local
 from learner.replay import EpisodeReplay
 
 # a 5x5 HO-PP with 3 agents and 2 prey, 20 steps

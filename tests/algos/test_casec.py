@@ -10,9 +10,8 @@ import torch
 from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.casec import casec_edges, sparsity_loss
-from ddfg.envs.registry import make_batch_env
+from ddfg.envs.registry import env_spec, make_batch_env
 from ddfg.networks import signed_root
-from ddfg.runner import env_spec
 from tests.algos.helpers import (
     TINY,
     losses_go_down,

@@ -10,8 +10,7 @@ import torch
 from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.ops import prev_actions
-from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec
+from ddfg.envs.registry import env_spec, make_batch_env
 from tests.algos.helpers import (
     TINY,
     losses_go_down,

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from ddfg import config as C
-from ddfg.runner import train_local
-from learner.metrics import read_jsonl
+from ddfg.records import read_jsonl
+from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
 
 # the paper's plain MSE loss: the claim is about the factors, not the optimistic loss

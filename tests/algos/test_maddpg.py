@@ -13,8 +13,9 @@ import torch
 from ddfg import config as C
 from ddfg.algos import build, known
 from ddfg.algos.maddpg import MADDPG, gumbel_softmax_hard, masked_logits
-from ddfg.runner import env_spec, train_local
-from learner.metrics import read_jsonl
+from ddfg.envs.registry import env_spec
+from ddfg.records import read_jsonl
+from launch.local import train_local
 from tests.algos.helpers import TINY3, TRAIN, matrix_game, random_batch
 
 TINY_HOPP = ["algo.name=maddpg", *TINY3]

@@ -16,11 +16,11 @@ from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.ops import masked_argmax, prev_actions
 from ddfg.algos.qplex import QPLEX
-from ddfg.envs.registry import make_batch_env
+from ddfg.envs.registry import env_spec, make_batch_env
 from ddfg.factors import build_factors
 from ddfg.mixers import QMixer, QPlexMixer
-from ddfg.runner import env_spec, train_local
-from learner.metrics import read_jsonl
+from ddfg.records import read_jsonl
+from launch.local import train_local
 from tests.algos.helpers import TINY3, TRAIN, greedy_joint_action, matrix_game, random_batch
 
 ALGOS = ["vdn", "qmix", "cw_qmix", "ow_qmix", "qtran", "qplex"]

@@ -365,8 +365,8 @@ def test_known_state_dim_skips_the_probe_reset():
 
 def test_evaluation_reports_env_episode_metrics_as_test_means():
     # the score info is the step count at the episode's end, i.e. the episode's length
-    from actors.worker import evaluate_policy
     from ddfg.algos import build
+    from ddfg.rollout import evaluate_policy
     from ddfg.spec import EnvSpec
 
     cfg = load_config(
@@ -395,7 +395,7 @@ def test_cli_train_with_a_bad_factory_names_it_and_leaves_no_run_dir(tmp_path):
         [
             sys.executable,
             "-m",
-            "ddfg.cli",
+            "launch.cli",
             "train",
             "run.mode=local",
             "env.name=pettingzoo",

@@ -10,9 +10,9 @@ import pytest
 
 from ddfg.config import load_config
 from ddfg.envs.registry import make_batch_env
-from ddfg.runner import train_local
+from ddfg.records import read_jsonl
 from ddfg.spec import EnvSpec
-from learner.metrics import read_jsonl
+from launch.local import train_local
 
 NEEDS = {  # env.name -> (module to import, why it is missing)
     "pursuit": ("pygame", "pettingzoo[sisl] (extra 'envs') is not installed"),

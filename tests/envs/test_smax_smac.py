@@ -109,8 +109,8 @@ def test_smax_seeding_is_deterministic():
 
 @pytest.mark.skipif(not HAVE_JAXMARL, reason=SMAX_SKIP)
 def test_smax_short_ddfg_training_run(tmp_path):
-    from ddfg.runner import train_local
-    from learner.metrics import read_jsonl
+    from ddfg.records import read_jsonl
+    from launch.local import train_local
 
     cfg = load_config(
         None,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from prometheus_client import generate_latest
 
 from ddfg import config as C
-from ddfg.runner import env_spec
+from ddfg.envs.registry import env_spec
 from learner.ingest import Ingest
 from learner.learner import Learner
 from learner.metrics import LearnerMetrics

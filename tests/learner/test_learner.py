@@ -7,10 +7,9 @@ import copy
 import pytest
 import torch
 
-from actors.worker import ActorWorker
 from ddfg import config as C
-from ddfg.envs.registry import make_batch_env
-from ddfg.runner import env_spec
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.rollout import ActorWorker
 from learner.learner import Learner
 
 TINY = [

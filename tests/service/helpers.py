@@ -43,7 +43,7 @@ def endpoint(port: int) -> str:
 
 
 class Proc:
-    """A ``python -m ddfg.cli ...`` process in its own session; output goes to files."""
+    """A ``python -m launch.cli ...`` process in its own session; output goes to files."""
 
     def __init__(self, args: list[str], log_dir: Path, name: str):
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -51,7 +51,7 @@ class Proc:
         self.out_path, self.err_path = log_dir / f"{name}.out", log_dir / f"{name}.err"
         self._out, self._err = open(self.out_path, "w"), open(self.err_path, "w")
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "ddfg.cli", *args],
+            [sys.executable, "-m", "launch.cli", *args],
             cwd=ROOT,
             stdout=self._out,
             stderr=self._err,

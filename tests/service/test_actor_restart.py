@@ -11,8 +11,8 @@ import time
 import pytest
 
 from ddfg import config as C
-from ddfg.launch import ProcessLauncher
-from ddfg.runner import prepare_run
+from launch.local import prepare_run
+from launch.processes import ProcessLauncher
 from learner import checkpoint as ckpt
 from tests.service.helpers import (
     TINY,

@@ -11,8 +11,8 @@ import time
 
 import pytest
 
+from ddfg.records import read_jsonl
 from learner import checkpoint as ckpt
-from learner.metrics import read_jsonl
 from tests.service.helpers import (
     TINY,
     alive,

@@ -8,8 +8,9 @@ import socket
 import pytest
 
 from ddfg import config as C
-from ddfg import launch
-from ddfg.launch import ProcessLauncher, check_port_free, check_ports
+from ddfg.lifecycle import check_port_free, check_ports
+from launch import processes as launch
+from launch.processes import ProcessLauncher
 from tests.service.helpers import endpoint, free_port
 
 

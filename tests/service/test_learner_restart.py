@@ -9,8 +9,8 @@ import signal
 
 import pytest
 
+from ddfg.records import read_jsonl
 from learner import checkpoint as ckpt
-from learner.metrics import read_jsonl
 from tests.service.helpers import (
     TINY,
     Scraper,

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from ddfg import config as C
-from ddfg.launch import ProcessLauncher
-from ddfg.runner import env_spec, prepare_run
+from ddfg.envs.registry import env_spec
+from launch.local import prepare_run
+from launch.processes import ProcessLauncher
 from learner.ingest import episode_max_bytes
 from protocol import EpisodeSpec, ProtocolError, Stats, decode, encode, keys, validate_episode
 from protocol.errors import (

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from ddfg.records import read_jsonl
 from learner import checkpoint as ckpt
-from learner.metrics import read_jsonl
 from protocol.transport import TransportError, ZenohTransport
 from tests.service.helpers import (
     TINY,

@@ -11,8 +11,8 @@ import time
 
 import pytest
 
+from ddfg.records import read_jsonl
 from learner import checkpoint as ckpt
-from learner.metrics import read_jsonl
 from tests.service.helpers import (
     TINY,
     Scraper,
@@ -192,7 +192,7 @@ def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_co
 @pytest.mark.timeout(120)
 def test_a_learner_that_fails_at_start_is_not_restarted_and_the_error_shows_once(tmp_path):
     from ddfg import config as C
-    from ddfg.runner import prepare_run
+    from launch.local import prepare_run
 
     port, mport = free_port(), free_port()
     run_dir = tmp_path / "run"
@@ -268,7 +268,7 @@ def test_processes_mode_shows_a_live_progress_line_on_a_terminal_and_a_summary(t
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 160, 0, 0))  # 160 columns
     p = subprocess.Popen(
-        [sys.executable, "-m", "ddfg.cli", *args],
+        [sys.executable, "-m", "launch.cli", *args],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=slave,

@@ -247,10 +247,10 @@ class RayHead:
 
 
 def start_train(renv: RayEnv, args: list[str], log: Path) -> subprocess.Popen:
-    """``python -m ddfg.cli train ...`` in its own session (a Ctrl-C goes to its group)."""
+    """``python -m launch.cli train ...`` in its own session (a Ctrl-C goes to its group)."""
     f = open(log, "w")
     return subprocess.Popen(
-        [sys.executable, "-m", "ddfg.cli", "train", *args],
+        [sys.executable, "-m", "launch.cli", "train", *args],
         env=renv.env,
         cwd=ROOT,
         stdout=f,

@@ -1,11 +1,11 @@
-"""Where Ray actors connect (``ddfg.launch_ray.actor_endpoint``): no Ray needed."""
+"""Where Ray actors connect (``launch.ray_cluster.actor_endpoint``): no Ray needed."""
 
 from __future__ import annotations
 
 import pytest
 
 from ddfg import config as C
-from ddfg.launch_ray import _is_loopback, actor_endpoint
+from launch.ray_cluster import _is_loopback, actor_endpoint
 
 
 def _cfg(listen, connect=None) -> C.Config:

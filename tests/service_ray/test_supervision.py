@@ -1,4 +1,4 @@
-"""``ddfg.launch_ray.RayActors``'s watch over its actors, against a stand-in for Ray (no Ray
+"""``launch.ray_cluster.RayActors``'s watch over its actors, against a stand-in for Ray (no Ray
 needed): a ``run`` that raised is called again after a backoff, an actor Ray gave up on is
 made anew (under a new name), one whose ``run`` returned stays stopped, ``stop`` kills all."""
 
@@ -9,7 +9,7 @@ import time
 import types
 
 from ddfg import config as C
-from ddfg import launch_ray as L
+from launch import ray_cluster as L
 
 
 class RayActorError(Exception):

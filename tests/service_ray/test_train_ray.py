@@ -17,7 +17,7 @@ import pytest
 
 pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]')")
 
-from learner.metrics import read_jsonl  # noqa: E402
+from ddfg.records import read_jsonl  # noqa: E402
 from tests.service_ray.raytools import (  # noqa: E402
     TINY,
     Observer,

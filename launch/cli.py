@@ -20,7 +20,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 def _run_config(args, check=None) -> C.Config:
     """The run's config: new (refusing an existing run dir) or resumed from run.dir.
     ``check(cfg)`` runs before a new run directory is made (a refused start leaves none)."""
-    from ddfg.runner import prepare_run
+    from launch.local import prepare_run
 
     cfg = C.load_config(args.config, args.overrides)
     resume = bool(getattr(args, "resume", False))
@@ -40,7 +40,7 @@ def _run_config(args, check=None) -> C.Config:
     else:
         if check is not None:
             check(cfg)
-        from ddfg.runner import env_spec
+        from ddfg.envs.registry import env_spec
 
         env_spec(cfg)  # an env that cannot be built fails here, before run.dir is written
         cfg = prepare_run(cfg, resume=False)
@@ -55,7 +55,7 @@ def _fail(e: Exception) -> int:
 
 
 def _check_learner_ports(cfg: C.Config) -> None:
-    from ddfg.launch import check_ports
+    from ddfg.lifecycle import check_ports
 
     if cfg.run.mode != "local":
         check_ports(cfg)
@@ -76,7 +76,7 @@ def _train(cfg: C.Config, args) -> int:
     if mode == "local":
         import signal
 
-        from ddfg.runner import train_local
+        from launch.local import train_local
 
         def on_term(signum, frame):  # SIGTERM like Ctrl-C: the checkpoint is written
             raise KeyboardInterrupt
@@ -87,19 +87,19 @@ def _train(cfg: C.Config, args) -> int:
         print(json.dumps(res, sort_keys=True))
         return 0
     if mode == "processes":
-        from ddfg.launch import train_processes
+        from launch.processes import train_processes
 
         try:
             return train_processes(cfg, resume=args.resume)
         except OSError as e:
             return _fail(e)
-    from ddfg.launch_ray import train_ray
+    from launch.ray_cluster import train_ray
 
     return train_ray(cfg, resume=args.resume, address=args.ray_address)
 
 
 def cmd_learner(args) -> int:
-    from ddfg.launch import check_ports
+    from ddfg.lifecycle import check_ports
     from learner.service import run_learner
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -153,7 +153,7 @@ def cmd_router(args) -> int:
     import signal
     import threading
 
-    from ddfg.launch import check_port_free
+    from ddfg.lifecycle import check_port_free
     from protocol.transport import TransportError, ZenohTransport
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -187,10 +187,13 @@ def cmd_router(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from actors.worker import evaluate_policy
     from ddfg.algos import build
-    from ddfg.envs.registry import make_batch_env
-    from ddfg.runner import EVAL_SEED_OFFSET, env_spec  # noqa: F401
+    from ddfg.envs.registry import (
+        env_spec,  # noqa: F401
+        make_batch_env,
+    )
+    from ddfg.rollout import evaluate_policy
+    from launch.local import EVAL_SEED_OFFSET  # noqa: F401
     from learner import checkpoint as ckpt
 
     state = ckpt.load(args.checkpoint)

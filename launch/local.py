@@ -15,10 +15,9 @@ import torch
 import yaml
 
 from actors.sync import apply_weights, decode_weights, episode_bytes, expected_shapes
-from actors.worker import ActorWorker, linear_epsilon
 from ddfg import config as C
-from ddfg.envs.registry import make_batch_env
-from ddfg.spec import EnvSpec
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.rollout import make_actor
 from learner.loop import EVAL_SEED_OFFSET, LearnerLoop, check_checkpoint_config  # noqa: F401
 
 
@@ -85,25 +84,6 @@ class LocalChannel:
         self.weights = data
 
 
-def env_spec(cfg: C.Config) -> EnvSpec:
-    return EnvSpec.of(make_batch_env(cfg.env, 1, cfg.run.seed))
-
-
-def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> ActorWorker:
-    """An actor's worker: its own env seeds (per actor and incarnation) and epsilon schedule."""
-    a = cfg.algo
-    seed = cfg.run.seed + 10_000 * (actor_id + 1) + 101 * incarnation
-    return ActorWorker(
-        make_batch_env(cfg.env, cfg.run.envs_per_actor, seed),
-        policy,
-        actor_id=actor_id,
-        incarnation=incarnation,
-        seed=seed,
-        epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
-        stagger=cfg.run.stagger_episodes,
-    )
-
-
 def train_local(
     cfg: C.Config,
     *,
@@ -125,7 +105,7 @@ def train_local(
     expected = expected_shapes(actor.policy)
     apply_weights(actor, decode_weights(loop.latest_weights, cfg.run.id, expected))
     sender = "actor/0"
-    from ddfg.launch import progress_line
+    from launch.processes import progress_line
 
     bar = progress_line(cfg, loop.learner.env_steps, actors=1)
     t0 = last_report = time.perf_counter()
@@ -158,7 +138,7 @@ def train_local(
     finally:
         # Ctrl-C or an error: still leave a loadable checkpoint and the curve so far.
         loop.close(extra)
-        from ddfg.launch import close_line
+        from launch.processes import close_line
 
         close_line(bar, cfg)
     return loop.last_eval

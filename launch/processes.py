@@ -22,7 +22,6 @@ import multiprocessing as mp
 import os
 import queue
 import signal
-import socket
 import sys
 import threading
 import time
@@ -31,7 +30,7 @@ from collections.abc import Callable
 from ddfg import config as C
 from ddfg import lifecycle
 
-log = logging.getLogger("ddfg.launch")
+log = logging.getLogger("ddfg.launch")  # the logger name users filter on
 
 
 def _learner_main(
@@ -79,69 +78,6 @@ def _child_main(
 
 def _quiet_logging() -> None:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
-
-
-def _bindable(host: str, port: int) -> OSError | None:
-    # SO_REUSEADDR as servers (Zenoh, http.server) use it: the TIME_WAIT connections a
-    # previous run leaves for a minute must not count as "in use", a listener must
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-            s.listen(1)
-        except OSError as e:
-            return e
-    return None
-
-
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGTERM/SIGINT, for a child process's main loop to stop cleanly.
-
-    The launcher starts children with both signals blocked (see ``ProcessLauncher``): one
-    that arrived before the handlers existed is delivered now and still ends in a clean stop.
-    """
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
-    return stop
-
-
-def check_port_free(endpoint: str | None) -> None:
-    """``tcp/HOST:PORT`` (or ``tls/``) must be bindable here; else a clear error naming it."""
-    if not endpoint or not endpoint.startswith(("tcp/", "tls/")):
-        return
-    host, _, port = endpoint[4:].rpartition(":")
-    e = _bindable(host or "127.0.0.1", int(port))
-    if e is not None:
-        raise C.ConfigError(
-            f"transport.listen {endpoint}: port {port} is in use or not "
-            f"bindable ({e.strerror}); choose another port"
-        ) from None
-
-
-def metrics_addr(cfg: C.Config) -> str:
-    """Where the learner's /metrics listens: loopback unless the learner listens beyond it."""
-    listen = cfg.transport.listen or ""
-    return "127.0.0.1" if ("127.0.0.1" in listen or "localhost" in listen) else "0.0.0.0"
-
-
-def check_ports(cfg: C.Config) -> None:
-    """The learner's ports (``transport.listen``, ``metrics.port``) are free, or a clear
-    ConfigError naming the one that is not: before anything starts, not after a timeout."""
-    check_port_free(cfg.transport.listen)
-    port = cfg.metrics.port
-    if port:
-        e = _bindable(metrics_addr(cfg), port)
-        if e is not None:
-            raise C.ConfigError(
-                f"metrics.port {port} on {metrics_addr(cfg)} is in use or not "
-                f"bindable ({e.strerror}); choose another port (0: none)"
-            )
 
 
 def _start(p: mp.Process) -> None:
@@ -217,7 +153,7 @@ class ProcessLauncher:
         self.started: dict[int, float] = {}
 
     def start(self) -> None:
-        check_ports(self.cfg)
+        lifecycle.check_ports(self.cfg)
         self._start_learner(self.resume)
         for i in range(self.cfg.run.num_actors):
             self.incarnations[i] = -1
@@ -389,7 +325,7 @@ def initial_env_steps(cfg: C.Config, resume: bool = True) -> int:
     path = Path(cfg.run.dir) / "metrics.jsonl"
     if not resume or not path.exists():
         return 0
-    from learner.metrics import read_jsonl
+    from ddfg.records import read_jsonl
 
     return max((int(r.get("env_steps", 0)) for r in read_jsonl(path)), default=0)
 

@@ -10,12 +10,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from ddfg.algos.base import Policy
+from ddfg.envs.registry import make_batch_env
 from ddfg.schedule import linear
+
+if TYPE_CHECKING:
+    from ddfg import config as C
 
 
 @dataclass
@@ -254,3 +259,18 @@ def _tagged(worker: ActorWorker):
     eps = worker.step()
     ended = np.flatnonzero(worker.t < before + 1)
     return list(zip(ended.tolist(), eps))
+
+
+def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> ActorWorker:
+    """An actor's worker: its own env seeds (per actor and incarnation) and epsilon schedule."""
+    a = cfg.algo
+    seed = cfg.run.seed + 10_000 * (actor_id + 1) + 101 * incarnation
+    return ActorWorker(
+        make_batch_env(cfg.env, cfg.run.envs_per_actor, seed),
+        policy,
+        actor_id=actor_id,
+        incarnation=incarnation,
+        seed=seed,
+        epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
+        stagger=cfg.run.stagger_episodes,
+    )

@@ -74,9 +74,10 @@ import threading
 import time
 
 from ddfg import config as C
-from ddfg.launch import actor_config, check_port_free
+from ddfg.lifecycle import check_port_free
+from launch.processes import actor_config
 
-log = logging.getLogger("ddfg.launch_ray")
+log = logging.getLogger("launch.ray_cluster")
 
 ACTOR_NUM_CPUS = 1  # the Ray CPU resource each actor holds (it runs one torch thread)
 LOCAL_OBJECT_STORE_BYTES = 200 * 1024 * 1024  # a local instance: Zenoh carries all data
@@ -379,8 +380,8 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     Returns 0 when the step budget was reached, 130 when stopped by SIGINT/SIGTERM."""
     import torch
 
-    from ddfg.launch import close_line, initial_env_steps, progress_line
     from ddfg.lifecycle import set_title, start_reaper
+    from launch.processes import close_line, initial_env_steps, progress_line
     from learner.service import LearnerService, learner_transport
 
     ray = _import_ray()

@@ -1,0 +1,2 @@
+"""The roof: the ``ddfg`` command and the launchers that wire the services into processes
+(local, processes, Ray). Nothing below imports it."""

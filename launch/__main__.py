@@ -1,0 +1,5 @@
+"""``python -m launch ...``: the ``ddfg`` command."""
+
+from launch.cli import main
+
+main()

@@ -72,6 +72,59 @@ class Policy(torch.nn.Module):
         return {k: v.detach().clone() for k, v in self.state_dict().items()}
 
 
+class RecurrentPolicy(Policy):
+    """A policy over a shared agent RNN (``self.rnn``, an ``AgentRNN``): ``act`` steps the
+    RNN and hands its output to ``decide``, which each family implements."""
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs,
+        state,
+        avail,
+        alive,
+        prev_actions,
+        hidden,
+        *,
+        epsilon=0.0,
+        greedy_graph=False,
+        generator=None,
+    ) -> ActOut:
+        h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
+        avail = torch.as_tensor(avail, dtype=torch.bool)
+        actions, adj, logp = self.decide(
+            h,
+            torch.as_tensor(state),
+            avail,
+            torch.as_tensor(alive, dtype=torch.bool),
+            epsilon=epsilon,
+            greedy_graph=greedy_graph,
+            generator=generator,
+        )
+        B, N = actions.shape
+        if adj is None:
+            adj = torch.zeros(B, N, 0, dtype=torch.bool)
+        if logp is None:
+            logp = torch.zeros(B, adj.shape[-1])
+        return ActOut(actions=actions, hidden=hidden, adjacency=adj, logp=logp)
+
+    def decide(
+        self,
+        h: Tensor,
+        state: Tensor,
+        avail: Tensor,
+        alive: Tensor,
+        *,
+        epsilon: float,
+        greedy_graph: bool,
+        generator: torch.Generator | None,
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """h [B,N,H] (this step's RNN output), state [B,S], avail Bool[B,N,A], alive Bool[B,N]
+        -> (actions Long[B,N], adjacency Bool[B,N,M] or None (no factors), logp [B,M] or
+        None (zeros))."""
+        raise NotImplementedError
+
+
 class Algorithm:
     """The learner's side of an algorithm family."""
 

@@ -23,7 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ddfg import full_pairwise
 from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.coordination import pair_index
@@ -32,7 +32,7 @@ from ddfg.maxplus import max_plus
 from ddfg.networks import AgentRNN, FactorHeads
 
 
-class PairwisePolicy(Policy):
+class PairwisePolicy(RecurrentPolicy):
     """Utilities and symmetric pairwise payoffs over a per-step graph of agent pairs."""
 
     scaling = "mean"  # Q_tot scaling of build_factors: mean (DCG, CASEC) or sum (SOP-CG)
@@ -76,31 +76,10 @@ class PairwisePolicy(Policy):
         pairs = pair_index(N).expand(G, -1, -1)
         return FactorHeads.dense((heads or self.heads).cp_of(h, pairs))
 
-    @torch.no_grad()
-    def act(
-        self,
-        obs,
-        state,
-        avail,
-        alive,
-        prev_actions,
-        hidden,
-        *,
-        epsilon=0.0,
-        greedy_graph=False,
-        generator=None,
-    ) -> ActOut:
-        h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
-        avail = torch.as_tensor(avail, dtype=torch.bool)
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
         adj = self.choose_graph(h, avail)
         actions = self.greedy(self.factors(h, adj), avail)
-        actions = epsilon_greedy(actions, avail, epsilon, generator)
-        return ActOut(
-            actions=actions,
-            hidden=hidden,
-            adjacency=adj,
-            logp=torch.zeros(adj.shape[0], adj.shape[-1]),
-        )
+        return epsilon_greedy(actions, avail, epsilon, generator), adj, None
 
 
 class PairwiseCG(Algorithm):

@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import gae, masked_mean, prev_actions, td_loss
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
@@ -43,7 +43,7 @@ def full_pairwise(n_agents: int) -> Tensor:
     return adj
 
 
-class DDFGPolicy(Policy):
+class DDFGPolicy(RecurrentPolicy):
     """Inference-time DDFG: RNN, factor heads, graph policy, max-plus."""
 
     def __init__(self, cfg, spec):
@@ -135,32 +135,10 @@ class DDFGPolicy(Policy):
         actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
         return actions
 
-    @torch.no_grad()
-    def act(
-        self,
-        obs,
-        state,
-        avail,
-        alive,
-        prev_actions,
-        hidden,
-        *,
-        epsilon=0.0,
-        greedy_graph=False,
-        generator=None,
-    ) -> ActOut:
-        h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
-        state, avail = torch.as_tensor(state), torch.as_tensor(avail, dtype=torch.bool)
-        adj, logp = self.sample_graph(
-            h,
-            state,
-            torch.as_tensor(alive, dtype=torch.bool),
-            greedy=greedy_graph,
-            generator=generator,
-        )
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
+        adj, logp = self.sample_graph(h, state, alive, greedy=greedy_graph, generator=generator)
         actions = self.greedy(self.factors(h, adj), avail, acting=True)
-        actions = epsilon_greedy(actions, avail, epsilon, generator)
-        return ActOut(actions=actions, hidden=hidden, adjacency=adj, logp=logp)
+        return epsilon_greedy(actions, avail, epsilon, generator), adj, logp
 
 
 @register("ddfg")

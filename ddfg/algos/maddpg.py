@@ -35,7 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.networks import AgentRNN
 
@@ -67,7 +67,7 @@ def gumbel_softmax_hard(
     return hard + (soft - soft.detach()), index
 
 
-class MADDPGPolicy(Policy):
+class MADDPGPolicy(RecurrentPolicy):
     """Inference-time MADDPG: the shared recurrent actor (what actors run and receive)."""
 
     def __init__(self, cfg, spec):
@@ -88,35 +88,12 @@ class MADDPGPolicy(Policy):
         (the RNN reads the previous actions from the buffer)."""
         return self.head(self.rnn(obs, prev_actions(actions)))
 
-    @torch.no_grad()
-    def act(
-        self,
-        obs,
-        state,
-        avail,
-        alive,
-        prev_actions,
-        hidden,
-        *,
-        epsilon=0.0,
-        greedy_graph=False,
-        generator=None,
-    ) -> ActOut:
-        h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
-        avail = torch.as_tensor(avail, dtype=torch.bool)
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
         logits = self.head(h)
         if epsilon <= 0:
-            actions = masked_logits(logits, avail).argmax(dim=-1)
-        else:
-            _, actions = gumbel_softmax_hard(logits, avail, self.temperature, generator)
-            actions = epsilon_greedy(actions, avail, epsilon, generator)
-        B, N = actions.shape
-        return ActOut(
-            actions=actions,
-            hidden=hidden,
-            adjacency=torch.zeros(B, N, 0, dtype=torch.bool),
-            logp=torch.zeros(B, 0),
-        )
+            return masked_logits(logits, avail).argmax(dim=-1), None, None
+        _, actions = gumbel_softmax_hard(logits, avail, self.temperature, generator)
+        return epsilon_greedy(actions, avail, epsilon, generator), None, None
 
 
 class TeamCritic(nn.Module):

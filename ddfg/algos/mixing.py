@@ -24,13 +24,13 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import ActOut, Algorithm, Policy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
 from ddfg.mixers import FeedForwardMixer, QMixer
 from ddfg.networks import AgentRNN, FactorHeads
 
 
-class AgentQPolicy(Policy):
+class AgentQPolicy(RecurrentPolicy):
     """Per-agent utilities Q_i(tau_i, .): the shared GRU and DDFG's order-1 factor head."""
 
     def __init__(self, cfg, spec):
@@ -52,31 +52,9 @@ class AgentQPolicy(Policy):
         h = self.rnn(obs, prev)
         return h, self.q_values(h)
 
-    @torch.no_grad()
-    def act(
-        self,
-        obs,
-        state,
-        avail,
-        alive,
-        prev_actions,
-        hidden,
-        *,
-        epsilon=0.0,
-        greedy_graph=False,
-        generator=None,
-    ) -> ActOut:
-        h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
-        avail = torch.as_tensor(avail, dtype=torch.bool)
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
         actions = masked_argmax(self.q_values(h), avail)
-        actions = epsilon_greedy(actions, avail, epsilon, generator)
-        B, N = actions.shape
-        return ActOut(
-            actions=actions,
-            hidden=hidden,
-            adjacency=torch.zeros(B, N, 0, dtype=torch.bool),
-            logp=torch.zeros(B, 0),
-        )
+        return epsilon_greedy(actions, avail, epsilon, generator), None, None
 
 
 @dataclass

@@ -1,0 +1,95 @@
+"""Where a DDFG checkpoint's HO-PP return goes: per greedy episode, the prey captured
+(+10 each), the failed catches (one penalty each: a prey with 1 .. n_catchers-1 agents
+catching at it), the episode length and the catch actions per step.
+
+    python scripts/catch_stats.py runs/X/checkpoints/latest.pt [--episodes 20] [--seed 777]
+
+A return of 30 can be 6 captures and 30 failed catches (fast, reckless) or 4 captures and
+10 (slow, careful): the return alone does not say which.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from ddfg import config as C  # noqa: E402
+from ddfg.algos import build  # noqa: E402
+from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
+from learner import checkpoint as ckpt  # noqa: E402
+
+CATCH = 5
+CAPTURE_REWARD = 10.0
+
+
+def split_reward(r: np.ndarray, penalty: float) -> tuple[np.ndarray, np.ndarray]:
+    """Team rewards of one step [E] -> (captures [E], failed catches [E]), for HO-PP with
+    no time penalty: r = 10 * captures + penalty * fails, and fails <= n_prey < 10."""
+    caps = np.where(r > 0, np.ceil(r / CAPTURE_REWARD - 1e-9), 0.0)
+    fails = np.where(penalty < 0, (r - CAPTURE_REWARD * caps) / penalty, 0.0)
+    return caps, np.round(fails)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("checkpoint")
+    ap.add_argument("--episodes", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=777)
+    args = ap.parse_args()
+    state = ckpt.load(args.checkpoint)
+    cfg = C.from_dict(C.with_defaults(state["config"]))
+    if cfg.env.name != "hopp" or cfg.env.time_penalty != 0:
+        raise SystemExit("catch_stats: needs HO-PP with env.time_penalty=0")
+    algo = build(cfg, env_spec(cfg))
+    algo.load_state_dict(state["learner"]["algo"])
+    pol = algo.make_policy()
+    E = args.episodes
+    env = make_batch_env(cfg.env, E, args.seed)
+    obs, st, avail = env.reset()
+    hidden, prev = pol.initial_state(E), torch.full((E, env.n_agents), -1)
+    live = np.ones(E, dtype=bool)
+    caps, fails, length, catch_acts, ret = (np.zeros(E) for _ in range(5))
+    for _ in range(cfg.env.max_steps):
+        out = pol.act(obs, st, avail, env.alive(), prev, hidden, greedy_graph=True)
+        act = out.actions.numpy()
+        obs, st, avail, r, term, trunc = env.step(act)
+        r = np.asarray(r, dtype=np.float64).reshape(E, -1)[:, 0]
+        c, f = split_reward(r, cfg.env.penalty)
+        caps += c * live
+        fails += f * live
+        ret += r * live
+        length += live
+        catch_acts += (act == CATCH).sum(1) * live
+        live &= ~(np.asarray(term) | np.asarray(trunc))
+        if not live.any():
+            break
+        if (~live).any():  # a finished env is reset (and ignored) to keep the batch going
+            obs, st, avail = env.reset(mask=~live)
+        obs, st, avail = obs.copy(), st.copy(), avail.copy()
+        hidden, prev = out.hidden, out.actions
+    print(
+        json.dumps(
+            {
+                "checkpoint": args.checkpoint,
+                "env_steps": state["learner"]["counters"]["env_steps"],
+                "episodes": E,
+                "return": round(float(ret.mean()), 2),
+                "captures": round(float(caps.mean()), 2),
+                "failed_catches": round(float(fails.mean()), 2),
+                "all_caught": round(float((caps == cfg.env.n_prey).mean()), 2),
+                "length": round(float(length.mean()), 1),
+                "catch_actions_per_step": round(float((catch_acts / length).mean()), 3),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

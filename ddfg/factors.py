@@ -59,6 +59,21 @@ class Factors:
         u = actions.gather(1, g.agents.reshape(actions.shape[0], -1)).reshape(g.agents.shape)
         return FactorHeads.at(self.cps[d], u)
 
+    def rows(self, idx: Tensor) -> Factors:
+        """Graphs ``idx`` (Long[R]) of these, detached: for a max-plus whose actions only
+        some graphs need (e.g. the steps a TD target bootstraps from)."""
+        return Factors(
+            n_agents=self.n_agents,
+            n_factors=self.n_factors,
+            unary_cp=self.unary_cp.detach()[idx],
+            groups={
+                d: FactorGroup(agents=g.agents[idx], valid=g.valid[idx], index=g.index[idx])
+                for d, g in self.groups.items()
+            },
+            cps={d: c.detach()[idx] for d, c in self.cps.items()},
+            scale={d: s[idx] for d, s in self.scale.items()},
+        )
+
     @torch.no_grad()
     def graph(self, avail: Tensor | None = None) -> FactorGraph:
         """Dense, scaled, detached tables for max-plus; order-1 sampled factors fold into unary."""

@@ -25,7 +25,7 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ddfg import full_pairwise
-from ddfg.algos.ops import masked_mean, prev_actions
+from ddfg.algos.ops import bootstrap_steps, masked_mean, prev_actions
 from ddfg.coordination import pair_index
 from ddfg.factors import FactorGroup, Factors, build_factors, group
 from ddfg.maxplus import max_plus
@@ -128,9 +128,11 @@ class PairwiseCG(Algorithm):
         f = self.net.factors(h.reshape(G, N, H), adj, groups=groups)
         taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1).reshape(G, N)
         q = f.value_at(taken).reshape(B, T1)[:, :T]
-        # Double Q: the online solver on the stored graphs (all T+1 steps at once), the
-        # target net scores its joint action at t+1.
-        u_star = self.net.greedy(f, avail)
+        # Double Q: the online solver on the stored graphs, on the steps a target
+        # bootstraps from (1 .. length); the target net scores its joint action at t+1.
+        rows = bootstrap_steps(mask).reshape(G).nonzero().squeeze(1)
+        u_star = torch.zeros(G, N, dtype=torch.long)
+        u_star[rows] = self.net.greedy(f.rows(rows), avail[rows])
         with torch.no_grad():
             h_t = self.target.rnn(obs, prev).reshape(G, N, H)
             ft = self.net.factors(h_t, adj, heads=self.target.heads, groups=groups)

@@ -33,6 +33,12 @@ def prev_actions(actions: Tensor) -> Tensor:
     return torch.cat([torch.full((B, 1, N), -1, dtype=actions.dtype), actions], dim=1)
 
 
+def bootstrap_steps(mask: Tensor) -> Tensor:
+    """mask [B, T] (1 on an episode's steps) -> Bool[B, T+1]: the steps whose greedy next
+    action some TD target reads (1 .. length); step 0 and the padding need none."""
+    return torch.cat([torch.zeros_like(mask[:, :1]), mask], 1).bool()
+
+
 def gae(delta: Tensor, mask: Tensor, discount: Tensor | float) -> Tensor:
     """adv_t = delta_t + discount * adv_{t+1} within each episode. delta [B,T,M], mask [B,T]."""
     adv = torch.zeros_like(delta)

@@ -193,3 +193,30 @@ def test_a_local_run_logs_the_annealed_weight(tmp_path):
     ]
     assert w[0] < 0.6 and w[-1] == pytest.approx(0.6), w
     assert w == sorted(w)
+
+
+@pytest.mark.parametrize("name", ["ddfg", "dcg"])
+def test_max_plus_on_the_bootstrap_steps_only_leaves_the_update_unchanged(name, monkeypatch):
+    """The learner runs max-plus only where a TD target reads the greedy next action
+    (steps 1 .. length): the same batch, with short and padded episodes, gives bit for bit
+    the losses and gradient norm of max-plus on every step."""
+    import importlib
+
+    module = importlib.import_module(f"ddfg.algos.{name}")
+    extra = ["algo.graph_policy=random"] if name == "ddfg" else []
+    cfg = C.load_config(None, [*TINY, f"algo.name={name}", *extra])
+    torch.manual_seed(0)
+    algo, batch = tiny_batch(cfg)
+    batch["mask"][0, 5:] = 0  # episodes of 5 and 12 steps, padded to the batch's T
+    batch["mask"][1, 12:] = 0
+    torch.manual_seed(1)
+    ref, _ = tiny_batch(cfg, n=1)
+    ref.load_state_dict(algo.state_dict())
+    got = algo.update(batch)
+    monkeypatch.setattr(
+        module, "bootstrap_steps", lambda m: torch.ones(m.shape[0], m.shape[1] + 1, dtype=bool)
+    )
+    want = ref.update(batch)
+    for k in ("loss_q", "loss_v", "grad_norm_q"):
+        if k in want:
+            assert got[k] == want[k], (k, got[k], want[k])

@@ -19,7 +19,7 @@ class EnvSpec:
 
     @classmethod
     def of(cls, env) -> EnvSpec:
-        """Spec of a batch env (attributes as in ``ddfg.envs.BatchHOPredatorPrey``)."""
+        """Spec of a batch env (a ``ddfg.envs.base.BatchEnv``)."""
         return cls(
             n_agents=int(env.n_agents),
             n_actions=int(env.n_actions),

@@ -1,9 +1,10 @@
 """``env.name`` -> batch env factory. Actors, learner and evaluation build envs here only.
 
-Each entry is ``factory(env_cfg, n_envs, seed)`` returning a batch env (the interface of
-``BatchHOPredatorPrey``). For the adapter-based entries ``env.kwargs`` go to the env
-constructor, except ``env.kwargs.adapter`` (a mapping), which goes to ``BatchParallelEnv``:
-``team_reward`` ("mean" | "sum") and ``episode_metrics`` (info keys kept per episode).
+Each entry is ``factory(env_cfg, n_envs, seed)`` returning a batch env: a
+``ddfg.envs.base.BatchEnv``, the contract every env implements. For the adapter-based
+entries ``env.kwargs`` go to the env constructor, except ``env.kwargs.adapter`` (a
+mapping), which goes to ``BatchParallelEnv``: ``team_reward`` ("mean" | "sum") and
+``episode_metrics`` (info keys kept per episode).
 ``env.max_steps`` is the episode limit everywhere (SMAC: the map's own).
 """
 

@@ -1,0 +1,52 @@
+"""Every env behind env.name implements the batch-env contract of ddfg/envs/base.py, with
+the shapes it promises."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ddfg import config as C
+from ddfg.envs.base import BatchEnv
+from ddfg.envs.registry import env_spec, make_batch_env
+
+ENVS = {
+    "hopp": [],
+    "pp": [],
+    "matrix": ["env.name=matrix"],
+    "pursuit": ["env.name=pursuit"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(ENVS))
+def test_env_follows_the_batch_env_contract(name):
+    overrides = ENVS[name] if name != "pp" else ["env.name=pp"]
+    try:
+        cfg = C.load_config(None, overrides)
+        env = make_batch_env(cfg.env, 3, 0)
+    except (ImportError, ModuleNotFoundError) as e:  # an optional env's package is absent
+        pytest.skip(str(e))
+    assert isinstance(env, BatchEnv)
+    B, N, A = 3, env.n_agents, env.n_actions
+    obs, state, avail = env.reset()
+    assert obs.shape == (B, N, env.obs_dim) and state.shape == (B, env.state_dim)
+    assert avail.shape == (B, N, A) and env.alive().shape == (B, N)
+    assert obs.dtype == np.dtype(env.obs_dtype) and state.dtype == np.dtype(env.state_dtype)
+    acts = np.stack([[np.flatnonzero(avail[b, i])[0] for i in range(N)] for b in range(B)])
+    obs, state, avail, r, term, trunc = env.step(acts)
+    assert np.asarray(r).shape == (B,)
+    assert np.asarray(term).shape == (B,) and np.asarray(trunc).shape == (B,)
+    spec = env_spec(cfg)
+    assert (spec.n_agents, spec.n_actions, spec.obs_dim) == (N, A, env.obs_dim)
+
+
+def test_the_contract_rejects_what_lacks_it():
+    class NoStep:
+        n_envs = n_agents = n_actions = obs_dim = state_dim = episode_limit = 1
+        obs_dtype = state_dtype = np.uint8
+
+        def reset(self, mask=None): ...
+
+        def alive(self): ...
+
+    assert not isinstance(NoStep(), BatchEnv)

@@ -33,8 +33,9 @@ def split_reward(r: np.ndarray, penalty: float) -> tuple[np.ndarray, np.ndarray]
     """Team rewards of one step [E] -> (captures [E], failed catches [E]), for HO-PP with
     no time penalty: r = 10 * captures + penalty * fails, and fails <= n_prey < 10."""
     caps = np.where(r > 0, np.ceil(r / CAPTURE_REWARD - 1e-9), 0.0)
-    fails = np.where(penalty < 0, (r - CAPTURE_REWARD * caps) / penalty, 0.0)
-    return caps, np.round(fails)
+    if penalty == 0:
+        return caps, np.zeros_like(caps)
+    return caps, np.round((r - CAPTURE_REWARD * caps) / penalty)
 
 
 def main() -> None:

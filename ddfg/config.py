@@ -146,12 +146,13 @@ class AlgoConfig:
     failures of a miscoordinated joint action pull its value down slower than its successes
     lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
     the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
-    td_over_weight_finish: float | None = None
+    td_over_weight_finish: float | None = 1.0
     """Anneal td_over_weight linearly to this value (null: keep it constant) over
     td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
-    catches, then (towards 1) unbiased values that stop paying for failed attempts."""
-    td_over_anneal_start: int = 0
-    td_over_anneal_steps: int = 0
+    catches, then (at 1) the paper's unbiased loss, which stops paying for failed attempts
+    (docs/fidelity.md §4.1)."""
+    td_over_anneal_start: int = 300_000
+    td_over_anneal_steps: int = 700_000
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the
@@ -617,11 +618,33 @@ RESUMABLE_KEYS = {
 }
 
 
+# Settings whose default is not the behaviour from before they existed: a stored config
+# that lacks one predates it, and ran with the value here.
+PREDATING: dict[str, dict[str, Any]] = {
+    "algo": {
+        "td_over_weight": 1.0,  # before the optimistic loss: the plain MSE
+        "td_over_weight_finish": None,  # before the anneal: a constant weight
+        "td_over_anneal_start": 0,
+        "td_over_anneal_steps": 0,
+    },
+}
+
+
 def with_defaults(stored: dict) -> dict:
-    """A stored config (config.yaml, a checkpoint's) with the keys it predates filled in
-    with their defaults: a setting added later, at its default, is the old behaviour, so a
-    run made before it still resumes."""
-    return _merge(Config().to_dict(), stored)
+    """A stored config (config.yaml, a checkpoint's) with the keys it predates filled in:
+    with the behaviour from before the key (``PREDATING``), else the default (a setting
+    added at its default is the old behaviour), so an old run resumes as it ran."""
+    filled = copy.deepcopy(stored)
+    algo = (filled.get("algo") or {}).get("name", AlgoConfig.name)
+    for sec, keys in PREDATING.items():
+        section = filled.setdefault(sec, {})
+        if not isinstance(section, dict):
+            continue
+        for k, v in keys.items():
+            owners = ALGO_KEYS.get(k) if sec == "algo" else None
+            if owners is None or algo in owners:  # only where the family reads it
+                section.setdefault(k, v)
+    return _merge(Config().to_dict(), filled)
 
 
 def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:

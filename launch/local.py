@@ -46,8 +46,9 @@ def prepare_run(cfg: C.Config, *, resume: bool, config_file=None, overrides=None
     if not stored.exists():
         raise RunDirError(f"--resume: no run in {run_dir} (no config.yaml)")
     old = yaml.safe_load(stored.read_text())
-    # The stored config is the base; the file and overrides given now go on top.
-    merged = old
+    # The stored config is the base (keys it predates filled as it ran); the file and
+    # overrides given now go on top.
+    merged = C.with_defaults(old)
     if config_file:
         merged = C._merge(merged, C._read_yaml(Path(config_file)))
     if overrides:

@@ -7,6 +7,7 @@ import dataclasses
 import pytest
 import yaml
 
+from ddfg import config as C
 from ddfg.config import (
     Config,
     ConfigError,
@@ -315,3 +316,30 @@ def test_the_password_never_reaches_run_files_and_may_come_from_the_environment(
     monkeypatch.setenv(PASSWORD_ENV, "from-env")
     assert load_config(None, []).transport.password == "from-env"
     assert load_config(None, ["transport.password=given"]).transport.password == "given"
+
+
+def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
+    """A run made before the optimistic loss (no algo.td_over_weight in its config.yaml)
+    resumes with the plain MSE it ran with, not today's default; one made before the anneal
+    keeps its constant weight; a family that does not read the key is left alone."""
+    from launch.local import prepare_run
+
+    stored = C.Config().to_dict()
+    for k in ("td_over_weight", "td_over_weight_finish", "td_over_anneal_start"):
+        del stored["algo"][k]
+    del stored["algo"]["td_over_anneal_steps"]
+    run = tmp_path / "old"
+    run.mkdir()
+    stored["run"]["dir"] = str(run)
+    (run / "config.yaml").write_text(yaml.safe_dump(stored))
+    base = C.Config()
+    base.run.dir = str(run)
+    cfg = prepare_run(base, resume=True)
+    assert cfg.algo.td_over_weight == 1.0 and cfg.algo.td_over_weight_finish is None
+    constant = C.with_defaults({"algo": {"td_over_weight": 0.1}})["algo"]
+    assert constant["td_over_weight"] == 0.1 and constant["td_over_weight_finish"] is None
+    assert C.with_defaults({"algo": {"name": "vdn"}})["algo"]["td_over_weight"] == (
+        C.Config().algo.td_over_weight
+    )
+    # a new run takes today's defaults
+    assert C.with_defaults(C.Config().to_dict()) == C.Config().to_dict()

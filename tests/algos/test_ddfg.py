@@ -180,6 +180,7 @@ def test_a_local_run_logs_the_annealed_weight(tmp_path):
             "algo.graph_policy=random",
             "algo.td_over_weight=0.2",
             "algo.td_over_weight_finish=0.6",
+            "algo.td_over_anneal_start=0",
             "algo.td_over_anneal_steps=2000",
             "run.total_env_steps=3000",
             f"run.dir={tmp_path / 'run'}",

@@ -9,6 +9,7 @@ env:
   catch_neighbourhood: 4     # catch available with a prey in an orthogonal cell
   mask_occupied: false       # only walls are masked; a move into an agent or prey fails
 algo:
+  td_over_weight: 1          # the plain MSE Q loss (no optimism, no anneal)
   graph_policy: learned      # near-uniform (logits x 0.01) and never trained on HO-PP
   graph_init_gain: 0.01
   graph_train_start: 1000000000000

@@ -25,7 +25,7 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ddfg import full_pairwise
-from ddfg.algos.ops import bootstrap_steps, masked_mean, prev_actions
+from ddfg.algos.ops import greedy_where_bootstrapped, masked_mean, prev_actions
 from ddfg.coordination import pair_index
 from ddfg.factors import FactorGroup, Factors, build_factors, group
 from ddfg.maxplus import max_plus
@@ -130,9 +130,7 @@ class PairwiseCG(Algorithm):
         q = f.value_at(taken).reshape(B, T1)[:, :T]
         # Double Q: the online solver on the stored graphs, on the steps a target
         # bootstraps from (1 .. length); the target net scores its joint action at t+1.
-        rows = bootstrap_steps(mask).reshape(G).nonzero().squeeze(1)
-        u_star = torch.zeros(G, N, dtype=torch.long)
-        u_star[rows] = self.net.greedy(f.rows(rows), avail[rows])
+        u_star = greedy_where_bootstrapped(self.net.greedy, f, avail, mask)
         with torch.no_grad():
             h_t = self.target.rnn(obs, prev).reshape(G, N, H)
             ft = self.net.factors(h_t, adj, heads=self.target.heads, groups=groups)

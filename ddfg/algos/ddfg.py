@@ -18,7 +18,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
-from ddfg.algos.ops import bootstrap_steps, gae, masked_mean, prev_actions, td_loss
+from ddfg.algos.ops import gae, greedy_where_bootstrapped, masked_mean, prev_actions, td_loss
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
     GraphPolicy,
@@ -219,9 +219,7 @@ class DDFG(Algorithm):
         # Double Q: the online net's max-plus on the stored graph, scored by the target net,
         # only on the steps a target bootstraps from (never step 0 or the padding); the
         # other rows keep action 0, which only padded (masked) targets read.
-        rows = bootstrap_steps(mask).reshape(G).nonzero().squeeze(1)
-        u_star = torch.zeros(G, N, dtype=torch.long)
-        u_star[rows] = self.net.greedy(f.rows(rows), avail[rows])
+        u_star = greedy_where_bootstrapped(self.net.greedy, f, avail, mask)
         with torch.no_grad():
             h_t = self.target.rnn(obs, prev).reshape(G, N, H)
             ft = build_factors(

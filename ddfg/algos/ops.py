@@ -39,6 +39,16 @@ def bootstrap_steps(mask: Tensor) -> Tensor:
     return torch.cat([torch.zeros_like(mask[:, :1]), mask], 1).bool()
 
 
+def greedy_where_bootstrapped(greedy, f, avail: Tensor, mask: Tensor) -> Tensor:
+    """Double Q's next actions u* Long[G, N] (G = B * (T+1)): ``greedy(f.rows(r), avail[r])``
+    on the rows r that a TD target reads (``bootstrap_steps(mask)``), action 0 elsewhere
+    (only masked targets read those). ``f``: the batch's ``Factors``, avail Bool[G, N, A]."""
+    rows = bootstrap_steps(mask).reshape(-1).nonzero().squeeze(1)
+    u = torch.zeros(avail.shape[:2], dtype=torch.long)
+    u[rows] = greedy(f.rows(rows), avail[rows])
+    return u
+
+
 def gae(delta: Tensor, mask: Tensor, discount: Tensor | float) -> Tensor:
     """adv_t = delta_t + discount * adv_{t+1} within each episode. delta [B,T,M], mask [B,T]."""
     adv = torch.zeros_like(delta)

@@ -201,9 +201,8 @@ def test_max_plus_on_the_bootstrap_steps_only_leaves_the_update_unchanged(name, 
     """The learner runs max-plus only where a TD target reads the greedy next action
     (steps 1 .. length): the same batch, with short and padded episodes, gives bit for bit
     the losses and gradient norm of max-plus on every step."""
-    import importlib
+    from ddfg.algos import ops
 
-    module = importlib.import_module(f"ddfg.algos.{name}")
     extra = ["algo.graph_policy=random"] if name == "ddfg" else []
     cfg = C.load_config(None, [*TINY, f"algo.name={name}", *extra])
     torch.manual_seed(0)
@@ -215,7 +214,7 @@ def test_max_plus_on_the_bootstrap_steps_only_leaves_the_update_unchanged(name, 
     ref.load_state_dict(algo.state_dict())
     got = algo.update(batch)
     monkeypatch.setattr(
-        module, "bootstrap_steps", lambda m: torch.ones(m.shape[0], m.shape[1] + 1, dtype=bool)
+        ops, "bootstrap_steps", lambda m: torch.ones(m.shape[0], m.shape[1] + 1, dtype=bool)
     )
     want = ref.update(batch)
     for k in ("loss_q", "loss_v", "grad_norm_q"):

@@ -38,6 +38,18 @@ def split_reward(r: np.ndarray, penalty: float) -> tuple[np.ndarray, np.ndarray]
     return caps, np.round((r - CAPTURE_REWARD * caps) / penalty)
 
 
+def keep_going(env, live, term, trunc, obs, st, avail):
+    """After a batch step: ``live`` (bool [E], in place) drops the episodes that ended; a
+    finished env is reset (and ignored from then on) to keep the batch going. Returns
+    owned copies of (obs, state, avail), or None once every episode has ended."""
+    live &= ~(np.asarray(term) | np.asarray(trunc))
+    if not live.any():
+        return None
+    if (~live).any():
+        obs, st, avail = env.reset(mask=~live)
+    return obs.copy(), st.copy(), avail.copy()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("checkpoint")
@@ -68,12 +80,10 @@ def main() -> None:
         ret += r * live
         length += live
         catch_acts += (act == CATCH).sum(1) * live
-        live &= ~(np.asarray(term) | np.asarray(trunc))
-        if not live.any():
+        nxt = keep_going(env, live, term, trunc, obs, st, avail)
+        if nxt is None:
             break
-        if (~live).any():  # a finished env is reset (and ignored) to keep the batch going
-            obs, st, avail = env.reset(mask=~live)
-        obs, st, avail = obs.copy(), st.copy(), avail.copy()
+        obs, st, avail = nxt
         hidden, prev = out.hidden, out.actions
     print(
         json.dumps(

@@ -30,6 +30,9 @@ from ddfg.envs.registry import (
 )
 from learner import checkpoint as ckpt  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from catch_stats import keep_going  # noqa: E402
+
 CATCH = 5
 
 
@@ -109,12 +112,10 @@ def main() -> None:
                 n_factor += bool(cols.any())
         act = greedy.numpy()
         obs, st, avail, _, term, trunc = env.step(act)
-        live &= ~(np.asarray(term) | np.asarray(trunc))
-        if not live.any():
+        nxt = keep_going(env, live, term, trunc, obs, st, avail)
+        if nxt is None:
             break
-        if (~live).any():  # a finished env is reset (and ignored) to keep the batch going
-            obs, st, avail = env.reset(mask=~live)
-        obs, st, avail = obs.copy(), st.copy(), avail.copy()
+        obs, st, avail = nxt
         hidden, prev = hidden_new, greedy.clone()
     out = {
         "checkpoint": args.checkpoint,

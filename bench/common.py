@@ -36,7 +36,7 @@ def default_setup(overrides: list[str] | None = None):
 def shape_note(cfg, spec) -> str:
     a = cfg.algo
     return (
-        f"N={spec.n_agents}, A={spec.n_actions}, M={cfg.n_factors(spec.n_agents)}, "
+        f"N={spec.n_agents}, A={spec.n_actions}, M={cfg.algo.factor_count(spec.n_agents)}, "
         f"Dmax={a.max_order}, {a.maxplus_iterations} max-plus it"
     )
 

@@ -10,14 +10,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
-import math
 import os
 import time
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
@@ -31,7 +30,7 @@ class ConfigError(ValueError):
 
 @dataclass
 class RunConfig:
-    mode: str = "processes"
+    mode: Literal["local", "processes", "ray"] = "processes"
     """local (one process) | processes (learner + actors over Zenoh) | ray."""
     dir: str | None = None
     """Run directory; default runs/<run.id>."""
@@ -62,8 +61,8 @@ class EnvConfig:
     time_penalty: float = 0.0
     max_steps: int = 200
     obs_radius: int = 2
-    capture_neighbourhood: int = 8
-    catch_neighbourhood: int = 8
+    capture_neighbourhood: Literal[4, 8] = 8
+    catch_neighbourhood: Literal[4, 8] = 8
     mask_occupied: bool = True
     """HO-PP/PP: a move into an occupied cell is masked; false: only moves into walls are
     (an occupied target makes the move fail, as in the paper's code)."""
@@ -74,29 +73,16 @@ class EnvConfig:
 
 @dataclass
 class AlgoConfig:
-    name: str = "ddfg"
-    graph_policy: str = "random"
-    """learned | random | full (every pair, DCG) | none (identity factors only, VDN)."""
-    max_order: int = 3
-    n_factors: int | None = None
-    """Sampled factors M; null means floor(C(N, Dmax) * factor_fraction)."""
-    factor_fraction: float = 0.3
-    cp_rank: int = 1
+    """The settings every family reads. A family's own settings subclass this and come
+    with its ``@register(name, settings=...)`` (``ddfg.algos``); ``cfg.algo`` is an
+    instance of the one ``algo.name`` picks, so a key no such class has is an error."""
+
+    name: str = ""
+    """The family (``ddfg.algos.known()``); its default is default.yaml's."""
     hidden_dim: int = 64
-    qtot_scaling: str = "mean"
-    maxplus_iterations: int = 4
-    maxplus_damping: float = 0.0
-    maxplus_variant: str = "exact"
-    """exact: our max-plus (variable messages first, masked, anytime from the utilities) |
-    paper_code: the released code's (factor messages first over all partner actions, anytime
-    from iteration 1; ddfg only, torch: the learner is ~6x slower) | paper_code_acting: that
-    variant where actors and evaluation choose actions, ours in the learner's targets."""
-    hyper_condition: str = "state"
-    hyper_hidden: int = 64
-    graph_embed: int = 32
     agent_id: bool = True
     last_action: bool = True
-    rnn_encoder: str = "fc"
+    rnn_encoder: Literal["fc", "fc2_ln"] = "fc"
     """The agent network before the GRU: fc (Linear + ReLU) | fc2_ln (twice Linear + ReLU +
     LayerNorm, the paper's code)."""
     orthogonal_init: bool = False
@@ -106,139 +92,35 @@ class AlgoConfig:
     in the paper's code, a setting to reproduce it)."""
     gamma: float = 0.98
     lr_q: float = 1e-3
-    lr_v: float = 5e-4
-    lr_graph: float = 1e-5
-    graph_init_gain: float = 0.0
-    """Learned graph policy: its logit layer's default init times this; 0 = exactly uniform
-    at the start (the paper's code: 0.01, near-uniform and state-dependent)."""
-    graph_train_start: int = 0
-    """Env steps before the graph policy's first update (the paper's code never trains it
-    on HO-PP: a start beyond the budget does the same)."""
     adam_eps: float = 1e-5
     grad_clip_q: float = 10.0
-    grad_clip_graph: float = 0.5
-    gae_lambda: float = 0.97
-    ppo_clip: float = 0.2
-    ppo_epochs: int = 10
-    entropy_coef: float = 0.01
     epsilon_start: float = 1.0
     epsilon_finish: float = 0.05
     epsilon_anneal_steps: int = 50_000
     target_update_episodes: int = 200
     reward_normalisation: bool = True
-    reward_norm_mode: str = "running_scale"
+    reward_norm_mode: Literal["running_scale", "replay_standardise"] = "running_scale"
     """With reward_normalisation: running_scale divides by the std of every reward seen
     since the start (a scale keeps the optimum); replay_standardise uses (r - mean) / std
     over the steps now in the Q replay, recomputed at every sample (the paper's code)."""
     time_limit_terminal: bool = False
     """Count an episode cut by the env's step limit as terminal in the TD targets (the
     paper's code); false: bootstrap through the truncation."""
-    cp_root: bool = True
-    """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
-    scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
-    v_shared_rnn: bool = False
-    """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
-    under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
-    behind the paper's curves). false: V trains on detached states, its own optimiser."""
-    td_over_weight: float = 0.1
-    """Weight of the squared TD error where Q_tot lies above its target (1: plain MSE, the
-    paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
-    failures of a miscoordinated joint action pull its value down slower than its successes
-    lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
-    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
-    td_over_weight_finish: float | None = 1.0
-    """Anneal td_over_weight linearly to this value (null: keep it constant) over
-    td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
-    catches, then (at 1) the paper's unbiased loss, which stops paying for failed attempts
-    (docs/fidelity.md §4.1)."""
-    td_over_anneal_start: int = 300_000
-    td_over_anneal_steps: int = 700_000
-    overlap_graph_update: bool = True
-    """Run each round's graph-policy update in a second thread beside its Q steps, on a
-    copy of the Q network taken at the round's start (false: after the Q steps, on the
-    updated network)."""
-    # --- family-specific settings (owners in ALGO_KEYS; defaults from reference-notes) ---
-    mixing_embed: int = 32
-    """QMIX-style mixer width (qmix, cw_qmix, ow_qmix, qplex, qtran's joint net)."""
-    hypernet_embed: int = 64
-    """Hidden width of the mixer's hypernetworks."""
-    central_embed: int = 256
-    """CW/OW-QMIX: width of the unrestricted central Q*."""
-    wqmix_alpha: float = 0.1
-    """CW/OW-QMIX: weight of the QMIX loss outside the "good" set."""
-    qtran_opt_weight: float = 1.0
-    qtran_nopt_weight: float = 0.1
-    qplex_heads: int = 4
-    """QPLEX: attention heads of the lambda network."""
-    sopcg_graph: str = "tree"
-    """SOPCG's graph class: tree (greedy maximum spanning tree, exact DP) | matching."""
-    casec_edge_fraction: float = 0.3
-    """CASEC: fraction of the N(N-1)/2 edges kept (largest payoff variance)."""
-    casec_sparsity_coef: float = 1e-4
-    """CASEC: weight of the payoff-variance sparsity loss."""
-    lr_actor: float = 5e-4
-    """MADDPG: actor learning rate (the critic uses lr_q)."""
-    maddpg_tau: float = 0.01
-    """MADDPG: soft target update rate per gradient step."""
-    gumbel_temperature: float = 1.0
-    maddpg_action_reg: float = 1e-3
-    """MADDPG: weight of the actor-logit regulariser."""
 
+    def need(self, ok: bool, key: str, why: str) -> None:
+        """``ConfigError`` naming ``algo.<key>`` and its value unless ``ok``."""
+        if not ok:
+            raise ConfigError(f"config key algo.{key}={getattr(self, key)!r}: {why}")
 
-# Settings only some families read. Setting one (to a non-default value) for another
-# algo.name is an error naming the key and its owners: a silently ignored key would make
-# two runs look different while they are the same. Keys not listed are common to all.
-_DDFG = {"ddfg"}
-_CG = {"ddfg", "dcg", "sopcg", "casec"}
-_MIXERS = {"qmix", "cw_qmix", "ow_qmix", "qplex", "qtran"}
-ALGO_KEYS: dict[str, set[str]] = {
-    **{
-        k: _DDFG
-        for k in (
-            "graph_policy",
-            "max_order",
-            "n_factors",
-            "factor_fraction",
-            "qtot_scaling",
-            "hyper_condition",
-            "hyper_hidden",
-            "graph_embed",
-            "lr_v",
-            "lr_graph",
-            "grad_clip_graph",
-            "gae_lambda",
-            "ppo_clip",
-            "ppo_epochs",
-            "entropy_coef",
-            "overlap_graph_update",
-            "cp_root",
-            "v_shared_rnn",
-            "graph_init_gain",
-            "graph_train_start",
-            "maxplus_variant",
-            "td_over_weight",
-            "td_over_weight_finish",
-            "td_over_anneal_start",
-            "td_over_anneal_steps",
+    def validate(self) -> None:
+        """Value checks; a family's settings extend them (call ``super().validate()``)."""
+        self.need(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
+        self.need(self.lr_q > 0, "lr_q", "learning rates must be > 0")
+        self.need(
+            0 <= self.epsilon_finish <= self.epsilon_start <= 1,
+            "epsilon_start",
+            "need 0 <= epsilon_finish <= epsilon_start <= 1",
         )
-    },
-    "cp_rank": _CG,
-    "maxplus_iterations": {"ddfg", "dcg", "casec"},
-    "maxplus_damping": {"ddfg", "dcg", "casec"},
-    "mixing_embed": _MIXERS,
-    "hypernet_embed": _MIXERS,
-    "central_embed": {"cw_qmix", "ow_qmix"},
-    "wqmix_alpha": {"cw_qmix", "ow_qmix"},
-    "qtran_opt_weight": {"qtran"},
-    "qtran_nopt_weight": {"qtran"},
-    "qplex_heads": {"qplex"},
-    "sopcg_graph": {"sopcg"},
-    "casec_edge_fraction": {"casec"},
-    "casec_sparsity_coef": {"casec"},
-    **{
-        k: {"maddpg"} for k in ("lr_actor", "maddpg_tau", "gumbel_temperature", "maddpg_action_reg")
-    },
-}
 
 
 @dataclass
@@ -257,7 +139,7 @@ class ReplayConfig:
 class EvalConfig:
     every_env_steps: int = 2000
     episodes: int = 10
-    graph: str = "sample"
+    graph: Literal["sample", "most_probable", "mode", "topk"] = "sample"
     """Evaluation graph: sample (draw as in training) | most_probable (each factor's most
     probable set) | mode (support of its most probable count vector) | topk (each factor's
     Dmax most probable agents, ties at random: the paper's code). See README."""
@@ -298,7 +180,7 @@ class CheckpointConfig:
 class Config:
     run: RunConfig = field(default_factory=RunConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
-    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    algo: AlgoConfig = field(default_factory=lambda: default_algo())
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     transport: TransportConfig = field(default_factory=TransportConfig)
@@ -308,28 +190,38 @@ class Config:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-    def n_factors(self, n_agents: int) -> int:
-        """M: the configured count, or floor(C(N, Dmax) * fraction) (25 for N=9, Dmax=3)."""
-        if self.algo.n_factors is not None:
-            return self.algo.n_factors
-        return max(1, int(math.comb(n_agents, self.algo.max_order) * self.algo.factor_fraction))
+
+def algo_settings(name: str) -> type[AlgoConfig]:
+    """The settings class of family ``name`` (``ConfigError`` listing the known ones)."""
+    from ddfg.algos import get, known  # lazy: the registry imports torch
+
+    try:
+        return get(name).settings
+    except ValueError:
+        raise ConfigError(
+            f"config key algo.name={name!r} is not a known algorithm (known: {', '.join(known())})"
+        ) from None
+
+
+def default_algo() -> AlgoConfig:
+    """default.yaml's family with its settings' defaults."""
+    name = _read_yaml(CONFIG_DIR / "default.yaml").get("algo", {}).get("name")
+    return algo_settings(str(name))(name=str(name))
+
+
+def _owners(key: str) -> list[str]:
+    """The families whose settings have ``key``."""
+    from ddfg.algos import known
+
+    return [n for n in known() if key in {f.name for f in dataclasses.fields(algo_settings(n))}]
+
+
+def _owner_default(key: str) -> Any:
+    owner = algo_settings(_owners(key)[0])
+    return {f.name: f for f in dataclasses.fields(owner)}[key].default
 
 
 # --- loading ---------------------------------------------------------------------------------
-
-_CHOICES = {
-    "run.mode": ("local", "processes", "ray"),
-    "algo.graph_policy": ("learned", "random", "full", "none"),
-    "algo.qtot_scaling": ("mean", "sum"),
-    "algo.hyper_condition": ("state", "obs_embed"),
-    "algo.reward_norm_mode": ("running_scale", "replay_standardise"),
-    "algo.rnn_encoder": ("fc", "fc2_ln"),
-    "algo.maxplus_variant": ("exact", "paper_code", "paper_code_acting"),
-    "algo.sopcg_graph": ("tree", "matching"),
-    "eval.graph": ("most_probable", "mode", "sample", "topk"),
-    "env.capture_neighbourhood": (4, 8),
-    "env.catch_neighbourhood": (4, 8),
-}
 
 
 def _read_yaml(path: Path) -> dict:
@@ -398,20 +290,9 @@ def load_config(
     merged = _read_yaml(CONFIG_DIR / "default.yaml")
     for layer in (_layer("envs", env_name), _layer("algos", algo_name)):
         merged = _merge(merged, layer)
-    base_algo = dict(merged.get("algo", {}))
     for layer in (user, over):
         merged = _merge(merged, layer)
-    cfg = from_dict(merged)
-    # the user's layers may only change settings the chosen family reads
-    for layer in (user, over):
-        for k, v in (layer.get("algo") or {}).items():
-            owners = ALGO_KEYS.get(k)
-            if owners and cfg.algo.name not in owners and v != base_algo.get(k):
-                raise ConfigError(
-                    f"config key algo.{k} belongs to {', '.join(sorted(owners))}; "
-                    f"algo.name={cfg.algo.name} does not use it"
-                )
-    return cfg
+    return from_dict(merged)
 
 
 def from_dict(data: dict) -> Config:
@@ -425,12 +306,36 @@ def from_dict(data: dict) -> Config:
             raise ConfigError(_unknown(sec, list(fields), "section"))
         if not isinstance(value, dict):
             raise ConfigError(f"config section {sec!r} must be a mapping, got {value!r}")
-        sections[sec] = _build_section(sec, fields[sec].default_factory, value)
+        if sec == "algo":
+            value = {"name": default_algo().name, **value}
+            cls = algo_settings(str(value["name"]))
+            value = _own_algo_keys(cls, value)
+        else:
+            cls = fields[sec].default_factory
+        sections[sec] = _build_section(sec, cls, value)
     cfg = Config(**sections)
     if cfg.transport.password is None and os.environ.get(PASSWORD_ENV):
         cfg.transport.password = os.environ[PASSWORD_ENV]  # kept out of files and argv
     validate(cfg)
     return cfg
+
+
+def _own_algo_keys(cls: type[AlgoConfig], values: dict) -> dict:
+    """``values`` without the keys of other families that stand at their default (as a
+    config.yaml from before families owned their settings holds them); ``ConfigError``
+    naming the owners for one set to anything else."""
+    mine = {f.name for f in dataclasses.fields(cls)}
+    out = {}
+    for k, v in values.items():
+        owners = [] if k in mine else _owners(k)
+        if not owners:
+            out[k] = v  # ours, or unknown: _build_section names it
+        elif v != _owner_default(k):
+            raise ConfigError(
+                f"config key algo.{k} belongs to {', '.join(owners)}; "
+                f"algo.name={values.get('name')} does not use it"
+            )
+    return out
 
 
 def _unknown(key: str, known: list[str], what: str = "key") -> str:
@@ -461,6 +366,10 @@ def _coerce(key: str, tp: Any, v: Any) -> Any:
             return None
         raise ConfigError(f"config key {key} must not be null")
     origin = typing.get_origin(tp) or tp
+    if origin is Literal:
+        if v in typing.get_args(tp) and type(v) in {type(c) for c in typing.get_args(tp)}:
+            return v
+        raise ConfigError(f"config key {key}={v!r} is not one of {list(typing.get_args(tp))}")
     if origin in (int, float) and isinstance(v, str):
         # YAML 1.1 reads 1e-3 (no decimal point) as a string
         try:
@@ -489,41 +398,29 @@ def _coerce(key: str, tp: Any, v: Any) -> Any:
 
 def validate(cfg: Config) -> None:
     """Value checks that name the key; called by every loader."""
-    from ddfg.algos import known  # lazy: the registry imports torch
-
-    if cfg.algo.name not in known():
+    if type(cfg.algo) is not algo_settings(cfg.algo.name):
         raise ConfigError(
-            f"config key algo.name={cfg.algo.name!r} is not a known algorithm "
-            f"(known: {', '.join(known())})"
+            f"config section algo is a {type(cfg.algo).__name__}, but algo.name="
+            f"{cfg.algo.name!r} reads {algo_settings(cfg.algo.name).__name__}"
         )
-    for key, choices in _CHOICES.items():
-        sec, name = key.split(".")
-        v = getattr(getattr(cfg, sec), name)
-        if v not in choices:
-            raise ConfigError(f"config key {key}={v!r} is not one of {list(choices)}")
+    for sec in dataclasses.fields(cfg):
+        section = getattr(cfg, sec.name)
+        for name, tp in typing.get_type_hints(type(section)).items():
+            if typing.get_origin(tp) is Literal:
+                _coerce(f"{sec.name}.{name}", tp, getattr(section, name))
 
     def check(ok: bool, key: str, why: str) -> None:
         if not ok:
             sec, name = key.split(".")
             raise ConfigError(f"config key {key}={getattr(getattr(cfg, sec), name)!r}: {why}")
 
-    r, e, a, rp = cfg.run, cfg.env, cfg.algo, cfg.replay
+    r, e, rp = cfg.run, cfg.env, cfg.replay
     check(r.num_actors >= 1, "run.num_actors", "needs at least 1 actor")
     check(r.envs_per_actor >= 1, "run.envs_per_actor", "must be >= 1")
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
     check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
     check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
-    check(a.graph_init_gain >= 0, "algo.graph_init_gain", "must be >= 0")
-    check(0 < a.td_over_weight <= 1, "algo.td_over_weight", "must be in (0, 1]")
-    check(
-        a.td_over_weight_finish is None or 0 < a.td_over_weight_finish <= 1,
-        "algo.td_over_weight_finish",
-        "must be null or in (0, 1]",
-    )
-    check(a.td_over_anneal_start >= 0, "algo.td_over_anneal_start", "must be >= 0")
-    check(a.td_over_anneal_steps >= 0, "algo.td_over_anneal_steps", "must be >= 0")
-    check(a.graph_train_start >= 0, "algo.graph_train_start", "must be >= 0")
     check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
     check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")
     check(e.n_agents >= 1, "env.n_agents", "must be >= 1")
@@ -536,28 +433,7 @@ def validate(cfg: Config) -> None:
             f"({e.grid_size}x{e.grid_size})",
         )
         check(e.n_catchers >= 1, "env.n_catchers", "must be >= 1")
-    check(1 <= a.max_order <= 4, "algo.max_order", "Dmax must be in 1..4")
-    check(a.n_factors is None or a.n_factors >= 1, "algo.n_factors", "must be >= 1 or null")
-    check(a.factor_fraction > 0, "algo.factor_fraction", "must be > 0")
-    check(a.cp_rank >= 1, "algo.cp_rank", "must be >= 1")
-    check(a.maxplus_iterations >= 0, "algo.maxplus_iterations", "must be >= 0")
-    check(0 <= a.maxplus_damping < 1, "algo.maxplus_damping", "must be in [0, 1)")
-    check(0 < a.gamma <= 1, "algo.gamma", "must be in (0, 1]")
-    check(0 <= a.gae_lambda <= 1, "algo.gae_lambda", "must be in [0, 1]")
-    for k in ("lr_q", "lr_v", "lr_graph"):
-        check(getattr(a, k) > 0, f"algo.{k}", "learning rates must be > 0")
-    check(
-        0 <= a.epsilon_finish <= a.epsilon_start <= 1,
-        "algo.epsilon_start",
-        "need 0 <= epsilon_finish <= epsilon_start <= 1",
-    )
-    check(0 < a.casec_edge_fraction <= 1, "algo.casec_edge_fraction", "must be in (0, 1]")
-    check(a.wqmix_alpha >= 0, "algo.wqmix_alpha", "must be >= 0")
-    check(a.qplex_heads >= 1, "algo.qplex_heads", "must be >= 1")
-    check(0 < a.maddpg_tau <= 1, "algo.maddpg_tau", "must be in (0, 1]")
-    check(a.gumbel_temperature > 0, "algo.gumbel_temperature", "must be > 0")
-    for k in ("mixing_embed", "hypernet_embed", "central_embed"):
-        check(getattr(a, k) >= 1, f"algo.{k}", "must be >= 1")
+    cfg.algo.validate()
     check(rp.q_episodes >= rp.batch_episodes, "replay.q_episodes", "must be >= batch_episodes")
     check(rp.graph_episodes >= 1, "replay.graph_episodes", "must be >= 1")
     check(rp.batch_episodes >= 1, "replay.batch_episodes", "must be >= 1")
@@ -631,20 +507,24 @@ PREDATING: dict[str, dict[str, Any]] = {
 
 
 def with_defaults(stored: dict) -> dict:
-    """A stored config (config.yaml, a checkpoint's) with the keys it predates filled in:
-    with the behaviour from before the key (``PREDATING``), else the default (a setting
-    added at its default is the old behaviour), so an old run resumes as it ran."""
+    """A stored config (config.yaml, a checkpoint's) as its run ran: the keys it predates
+    filled in with the behaviour from before the key (``PREDATING``), else the default (a
+    setting added at its default is the old behaviour), and the settings of other families
+    that configs from before families owned their settings carry dropped."""
     filled = copy.deepcopy(stored)
-    algo = (filled.get("algo") or {}).get("name", AlgoConfig.name)
+    name = str((filled.get("algo") or {}).get("name", default_algo().name))
+    mine = {f.name for f in dataclasses.fields(algo_settings(name))}
     for sec, keys in PREDATING.items():
         section = filled.setdefault(sec, {})
         if not isinstance(section, dict):
             continue
         for k, v in keys.items():
-            owners = ALGO_KEYS.get(k) if sec == "algo" else None
-            if owners is None or algo in owners:  # only where the family reads it
+            if sec != "algo" or k in mine:  # only where the family reads it
                 section.setdefault(k, v)
-    return _merge(Config().to_dict(), filled)
+    if isinstance(filled.get("algo"), dict):
+        filled["algo"] = {k: v for k, v in filled["algo"].items() if k in mine}
+    defaults = Config(algo=algo_settings(name)(name=name)).to_dict()
+    return _merge(defaults, filled)
 
 
 def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:

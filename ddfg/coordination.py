@@ -249,3 +249,12 @@ def forest_dp(
         mine = choice.gather(2, u_parent.unsqueeze(-1)).squeeze(-1)
         actions = torch.where(depth == d, mine, actions)
     return actions, value
+
+
+def full_pairwise(n_agents: int) -> Tensor:
+    """Bool[N, C(N,2)]: one factor per pair of agents (DCG's fixed graph)."""
+    pairs = list(itertools.combinations(range(n_agents), 2))
+    adj = torch.zeros(n_agents, len(pairs), dtype=torch.bool)
+    for j, (a, b) in enumerate(pairs):
+        adj[a, j] = adj[b, j] = True
+    return adj

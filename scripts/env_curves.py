@@ -63,7 +63,7 @@ def one(name: str, steps: int, tmp: Path) -> dict:
         "best": max(r["test_return_mean"] for r in evals),
         "n_agents": cfg.env.n_agents,
         "max_steps": cfg.env.max_steps,
-        "n_factors": cfg.n_factors(cfg.env.n_agents),
+        "n_factors": cfg.algo.factor_count(cfg.env.n_agents),
     }
 
 

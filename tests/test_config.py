@@ -38,7 +38,7 @@ def test_defaults_are_the_papers_hopp_settings(cfg):
     assert a.gamma == 0.98
     assert a.lr_q == 1e-3 and a.lr_graph == 1e-5
     assert a.max_order == 3
-    assert cfg.n_factors(9) == 25
+    assert cfg.algo.factor_count(9) == 25
     assert (a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps) == (1.0, 0.05, 50_000)
     assert a.target_update_episodes == 200
     assert (r.q_episodes, r.graph_episodes) == (5000, 8)
@@ -52,10 +52,11 @@ def test_default_yaml_agrees_with_dataclasses():
 
 def test_n_factors_explicit_and_derived():
     cfg = load_config(overrides=["algo.n_factors=7"])
-    assert cfg.n_factors(9) == 7
+    assert cfg.algo.factor_count(9) == 7
     cfg = load_config(overrides=["algo.max_order=2", "algo.factor_fraction=0.5"])
-    assert cfg.n_factors(9) == 18  # floor(C(9, 2) * 0.5)
-    assert load_config(overrides=["algo.factor_fraction=0.01"]).n_factors(3) == 1  # at least 1
+    assert cfg.algo.factor_count(9) == 18  # floor(C(9, 2) * 0.5)
+    tiny = load_config(overrides=["algo.factor_fraction=0.01"])
+    assert tiny.algo.factor_count(3) == 1  # at least 1
 
 
 # ----------------------------------------------------------------------------- layering
@@ -256,8 +257,14 @@ def test_a_setting_of_another_family_is_named():
         load_config(None, ["algo.mixing_embed=16"])
     with pytest.raises(ConfigError, match=r"algo\.lr_actor belongs to maddpg"):
         load_config(None, ["algo.lr_actor=1e-3"])
-    # the default value, as a dumped config.yaml holds it, is not "setting" it
-    assert load_config(None, ["algo.mixing_embed=32"]).algo.mixing_embed == 32
+    # the default value, as a config.yaml from before families owned their settings holds
+    # it, is not "setting" it: it is dropped, and the family's settings have no such field
+    cfg = load_config(None, ["algo.mixing_embed=32"])
+    assert "mixing_embed" not in C.stored_dict(cfg)["algo"]
+    assert not hasattr(cfg.algo, "mixing_embed")
+    # a typo is not another family's key
+    with pytest.raises(ConfigError, match=r"unknown config key 'algo\.mixing_embd'.*mixing_embed"):
+        load_config(None, ["algo.name=qmix", "algo.mixing_embd=16"])
 
 
 def test_an_unknown_algorithm_lists_the_known_ones():
@@ -338,8 +345,6 @@ def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
     assert cfg.algo.td_over_weight == 1.0 and cfg.algo.td_over_weight_finish is None
     constant = C.with_defaults({"algo": {"td_over_weight": 0.1}})["algo"]
     assert constant["td_over_weight"] == 0.1 and constant["td_over_weight_finish"] is None
-    assert C.with_defaults({"algo": {"name": "vdn"}})["algo"]["td_over_weight"] == (
-        C.Config().algo.td_over_weight
-    )
+    assert "td_over_weight" not in C.with_defaults({"algo": {"name": "vdn"}})["algo"]
     # a new run takes today's defaults
     assert C.with_defaults(C.Config().to_dict()) == C.Config().to_dict()

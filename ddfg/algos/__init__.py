@@ -1,22 +1,36 @@
-"""Algorithm registry: ``@register("name")`` on a class; ``build(cfg, spec)`` makes one.
+"""Algorithm registry: ``@register("name", settings=S)`` on a class; ``build(cfg, spec)``
+makes one.
 
-Service code (actors, learner) only calls ``build`` and the ``Algorithm``/``Policy``
-interfaces in ``ddfg.algos.base``; it never names an algorithm.
+A family is one module in this package plus one YAML under ``deploy/configs/algos/``:
+its module is found by scanning the package (no import list to keep), and its settings
+dataclass (a subclass of ``ddfg.config.AlgoConfig``, the settings every family reads) is
+what ``cfg.algo`` becomes when ``algo.name`` picks it. Service code (actors, learner) only
+calls ``build`` and the ``Algorithm``/``Policy`` interfaces in ``ddfg.algos.base``; it
+never names an algorithm.
 """
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
+
 from ddfg.algos.base import Algorithm, Policy
+from ddfg.config import AlgoConfig
 
 _REGISTRY: dict[str, type[Algorithm]] = {}
 
 
-def register(name: str):
+def register(name: str, settings: type[AlgoConfig] = AlgoConfig):
+    """Class decorator: the family ``name`` with its settings dataclass."""
+    if not (isinstance(settings, type) and issubclass(settings, AlgoConfig)):
+        raise TypeError(f"algorithm {name!r}: settings must subclass ddfg.config.AlgoConfig")
+
     def deco(cls):
-        if name in _REGISTRY:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
             raise ValueError(f"algorithm {name!r} registered twice")
         _REGISTRY[name] = cls
         cls.name = name
+        cls.settings = settings
         return cls
 
     return deco
@@ -34,20 +48,21 @@ def get(name: str) -> type[Algorithm]:
     return _REGISTRY[name]
 
 
+def settings_of(name: str) -> type[AlgoConfig]:
+    """The settings dataclass of family ``name`` (``ValueError`` naming the known ones)."""
+    return get(name).settings
+
+
 def build(cfg, spec) -> Algorithm:
     return get(cfg.algo.name)(cfg, spec)
 
 
 def _load() -> None:
-    # Import the families lazily so that registering never depends on import order.
-    from ddfg.algos import casec as _casec  # noqa: F401
-    from ddfg.algos import dcg as _dcg  # noqa: F401
-    from ddfg.algos import ddfg as _ddfg  # noqa: F401
-    from ddfg.algos import maddpg as _maddpg  # noqa: F401
-    from ddfg.algos import mixing as _mixing  # noqa: F401
-    from ddfg.algos import qplex as _qplex  # noqa: F401
-    from ddfg.algos import qtran as _qtran  # noqa: F401
-    from ddfg.algos import sopcg as _sopcg  # noqa: F401
+    # Every module of this package (and of whatever else is on its __path__) is imported
+    # once, so a family registers by existing; import order never matters.
+    for mod in pkgutil.iter_modules(__path__):
+        if not mod.name.startswith("_"):
+            importlib.import_module(f"{__name__}.{mod.name}")
 
 
-__all__ = ["Algorithm", "Policy", "register", "build", "get", "known"]
+__all__ = ["Algorithm", "Policy", "register", "build", "get", "known", "settings_of"]

@@ -16,12 +16,14 @@ action-representation payoff network of the CASEC paper is not part of this base
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from ddfg.algos import register
-from ddfg.algos.dcg import PairwiseCG, PairwisePolicy
+from ddfg.algos.dcg import MaxPlusPairwisePolicy, PairwiseCG
+from ddfg.algos.settings import MaxPlusSettings
 from ddfg.coordination import edge_variance, pair_index, payoff_variance, top_edges
 
 
@@ -31,7 +33,7 @@ def casec_edges(n_agents: int, fraction: float) -> int:
     return min(P, max(1, math.floor(fraction * P + 0.5))) if P else 0
 
 
-class CASECPolicy(PairwisePolicy):
+class CASECPolicy(MaxPlusPairwisePolicy):
     scaling = "mean"
 
     def __init__(self, cfg, spec):
@@ -58,7 +60,19 @@ def sparsity_loss(tables: Tensor, avail: Tensor, steps: Tensor) -> Tensor:
     return (per_step * steps).sum() / steps.sum().clamp(min=1.0)
 
 
-@register("casec")
+@dataclass
+class CASECSettings(MaxPlusSettings):
+    casec_edge_fraction: float = 0.3
+    """Fraction of the N(N-1)/2 edges kept (largest payoff variance)."""
+    casec_sparsity_coef: float = 1e-4
+    """Weight of the payoff-variance sparsity loss."""
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(0 < self.casec_edge_fraction <= 1, "casec_edge_fraction", "must be in (0, 1]")
+
+
+@register("casec", settings=CASECSettings)
 class CASEC(PairwiseCG):
     policy_cls = CASECPolicy
 

@@ -24,9 +24,9 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
-from ddfg.algos.ddfg import full_pairwise
 from ddfg.algos.ops import greedy_where_bootstrapped, masked_mean, prev_actions
-from ddfg.coordination import pair_index
+from ddfg.algos.settings import MaxPlusSettings
+from ddfg.coordination import full_pairwise, pair_index
 from ddfg.factors import FactorGroup, Factors, build_factors, group
 from ddfg.maxplus import max_plus
 from ddfg.networks import AgentRNN, FactorHeads
@@ -41,7 +41,6 @@ class PairwisePolicy(RecurrentPolicy):
         super().__init__()
         a = cfg.algo
         self.n_agents = spec.n_agents
-        self.iterations, self.damping = a.maxplus_iterations, a.maxplus_damping
         self.rnn = AgentRNN.of(a, spec)
         self.heads = FactorHeads(a.hidden_dim, spec.n_actions, 2, a.cp_rank, symmetric=True)
 
@@ -65,9 +64,8 @@ class PairwisePolicy(RecurrentPolicy):
         )
 
     def greedy(self, f: Factors, avail: Tensor) -> Tensor:
-        """The joint action on the graph of ``f``: max-plus (anytime) by default."""
-        actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
-        return actions
+        """The family's joint action on the graph of ``f``: Long[G, N]."""
+        raise NotImplementedError
 
     def pair_payoffs(self, h: Tensor, heads: FactorHeads | None = None) -> Tensor:
         """Unscaled symmetric payoff tables of every pair ``[G, P, A, A]`` (``pair_index``
@@ -167,7 +165,19 @@ class PairwiseCG(Algorithm):
         self.last_target_update = int(state["last_target_update"])
 
 
-class DCGPolicy(PairwisePolicy):
+class MaxPlusPairwisePolicy(PairwisePolicy):
+    """A pairwise policy that solves its graph by max-plus (anytime)."""
+
+    def __init__(self, cfg, spec):
+        super().__init__(cfg, spec)
+        self.iterations, self.damping = cfg.algo.maxplus_iterations, cfg.algo.maxplus_damping
+
+    def greedy(self, f: Factors, avail: Tensor) -> Tensor:
+        actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
+        return actions
+
+
+class DCGPolicy(MaxPlusPairwisePolicy):
     """The fixed full pairwise graph, utilities / |V| and payoffs / |E|, max-plus."""
 
     scaling = "mean"
@@ -181,6 +191,6 @@ class DCGPolicy(PairwisePolicy):
         return self.fixed_adj.expand(h.shape[0], -1, -1)
 
 
-@register("dcg")
+@register("dcg", settings=MaxPlusSettings)
 class DCG(PairwiseCG):
     policy_cls = DCGPolicy

@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
@@ -19,6 +22,8 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import gae, greedy_where_bootstrapped, masked_mean, prev_actions, td_loss
+from ddfg.algos.settings import MaxPlusSettings
+from ddfg.coordination import full_pairwise
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
     GraphPolicy,
@@ -34,13 +39,87 @@ from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
 from ddfg.schedule import linear
 
 
-def full_pairwise(n_agents: int) -> Tensor:
-    """Bool[N, C(N,2)]: one factor per pair of agents (DCG's fixed graph)."""
-    pairs = list(itertools.combinations(range(n_agents), 2))
-    adj = torch.zeros(n_agents, len(pairs), dtype=torch.bool)
-    for j, (a, b) in enumerate(pairs):
-        adj[a, j] = adj[b, j] = True
-    return adj
+@dataclass
+class DDFGSettings(MaxPlusSettings):
+    """DDFG's settings (YAML keys under ``algo``, defaults in deploy/configs/algos/ddfg.yaml)."""
+
+    graph_policy: Literal["learned", "random", "full", "none"] = "random"
+    """learned | random | full (every pair, DCG) | none (identity factors only, VDN)."""
+    max_order: int = 3
+    """Dmax."""
+    n_factors: int | None = None
+    """Sampled factors M; null means floor(C(N, Dmax) * factor_fraction)."""
+    factor_fraction: float = 0.3
+    qtot_scaling: Literal["mean", "sum"] = "mean"
+    maxplus_variant: Literal["exact", "paper_code", "paper_code_acting"] = "exact"
+    """exact: our max-plus (variable messages first, masked, anytime from the utilities) |
+    paper_code: the released code's (factor messages first over all partner actions, anytime
+    from iteration 1; torch: the learner is ~6x slower) | paper_code_acting: that variant
+    where actors and evaluation choose actions, ours in the learner's targets."""
+    hyper_condition: Literal["state", "obs_embed"] = "state"
+    hyper_hidden: int = 64
+    graph_embed: int = 32
+    lr_v: float = 5e-4
+    lr_graph: float = 1e-5
+    graph_init_gain: float = 0.0
+    """Learned graph policy: its logit layer's default init times this; 0 = exactly uniform
+    at the start (the paper's code: 0.01, near-uniform and state-dependent)."""
+    graph_train_start: int = 0
+    """Env steps before the graph policy's first update (the paper's code never trains it
+    on HO-PP: a start beyond the budget does the same)."""
+    grad_clip_graph: float = 0.5
+    gae_lambda: float = 0.97
+    ppo_clip: float = 0.2
+    ppo_epochs: int = 10
+    entropy_coef: float = 0.01
+    cp_root: bool = True
+    """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
+    scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
+    v_shared_rnn: bool = False
+    """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
+    under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
+    behind the paper's curves). false: V trains on detached states, its own optimiser."""
+    td_over_weight: float = 0.1
+    """Weight of the squared TD error where Q_tot lies above its target (1: plain MSE, the
+    paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
+    failures of a miscoordinated joint action pull its value down slower than its successes
+    lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
+    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
+    td_over_weight_finish: float | None = 1.0
+    """Anneal td_over_weight linearly to this value (null: keep it constant) over
+    td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
+    catches, then (at 1) the paper's unbiased loss, which stops paying for failed attempts
+    (docs/fidelity.md §4.1)."""
+    td_over_anneal_start: int = 300_000
+    td_over_anneal_steps: int = 700_000
+    overlap_graph_update: bool = True
+    """Run each round's graph-policy update in a second thread beside its Q steps, on a
+    copy of the Q network taken at the round's start (false: after the Q steps, on the
+    updated network)."""
+
+    def factor_count(self, n_agents: int) -> int:
+        """M: the configured count, or floor(C(N, Dmax) * fraction) (25 for N=9, Dmax=3)."""
+        if self.n_factors is not None:
+            return self.n_factors
+        return max(1, int(math.comb(n_agents, self.max_order) * self.factor_fraction))
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(1 <= self.max_order <= 4, "max_order", "Dmax must be in 1..4")
+        M = self.n_factors
+        self.need(M is None or M >= 1, "n_factors", "must be >= 1 or null")
+        self.need(self.factor_fraction > 0, "factor_fraction", "must be > 0")
+        self.need(self.graph_init_gain >= 0, "graph_init_gain", "must be >= 0")
+        self.need(self.graph_train_start >= 0, "graph_train_start", "must be >= 0")
+        self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
+        for k in ("lr_v", "lr_graph"):
+            self.need(getattr(self, k) > 0, k, "learning rates must be > 0")
+        self.need(0 < self.td_over_weight <= 1, "td_over_weight", "must be in (0, 1]")
+        finish = self.td_over_weight_finish
+        ok = finish is None or 0 < finish <= 1
+        self.need(ok, "td_over_weight_finish", "must be null or in (0, 1]")
+        self.need(self.td_over_anneal_start >= 0, "td_over_anneal_start", "must be >= 0")
+        self.need(self.td_over_anneal_steps >= 0, "td_over_anneal_steps", "must be >= 0")
 
 
 class DDFGPolicy(RecurrentPolicy):
@@ -65,7 +144,7 @@ class DDFGPolicy(RecurrentPolicy):
         elif self.kind == "none":
             self.n_factors = 0
         else:
-            self.n_factors = cfg.n_factors(N)
+            self.n_factors = a.factor_count(N)
         self.graph = None
         if self.kind in ("learned", "random"):
             cond_dim = spec.state_dim if a.hyper_condition == "state" else N * a.hidden_dim
@@ -141,7 +220,7 @@ class DDFGPolicy(RecurrentPolicy):
         return epsilon_greedy(actions, avail, epsilon, generator), adj, logp
 
 
-@register("ddfg")
+@register("ddfg", settings=DDFGSettings)
 class DDFG(Algorithm):
     uses_graph_buffer = True
 

@@ -30,6 +30,7 @@ Targets move softly, target <- (1 - tau) target + tau online, after every gradie
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
@@ -37,6 +38,7 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import masked_mean, prev_actions
+from ddfg.config import AlgoConfig
 from ddfg.networks import AgentRNN
 
 MASKED_LOGIT = -1e9  # unavailable actions: softmax weight exactly 0, never an argmax
@@ -122,7 +124,24 @@ def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
             pt.lerp_(p, tau)
 
 
-@register("maddpg")
+@dataclass
+class MADDPGSettings(AlgoConfig):
+    lr_actor: float = 5e-4
+    """Actor learning rate (the critic uses lr_q)."""
+    maddpg_tau: float = 0.01
+    """Soft target update rate per gradient step."""
+    gumbel_temperature: float = 1.0
+    maddpg_action_reg: float = 1e-3
+    """Weight of the actor-logit regulariser."""
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(self.lr_actor > 0, "lr_actor", "learning rates must be > 0")
+        self.need(0 < self.maddpg_tau <= 1, "maddpg_tau", "must be in (0, 1]")
+        self.need(self.gumbel_temperature > 0, "gumbel_temperature", "must be > 0")
+
+
+@register("maddpg", settings=MADDPGSettings)
 class MADDPG(Algorithm):
     uses_graph_buffer = False
 

@@ -26,8 +26,37 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
+from ddfg.config import AlgoConfig
 from ddfg.mixers import FeedForwardMixer, QMixer
 from ddfg.networks import AgentRNN, FactorHeads
+
+
+@dataclass
+class MixerSettings(AlgoConfig):
+    """Families with a mixing network (qmix, cw_qmix, ow_qmix, qplex, qtran)."""
+
+    mixing_embed: int = 32
+    """QMIX-style mixer width (qmix, cw_qmix, ow_qmix, qplex, qtran's joint net)."""
+    hypernet_embed: int = 64
+    """Hidden width of the mixer's hypernetworks."""
+
+    def validate(self) -> None:
+        super().validate()
+        for k in ("mixing_embed", "hypernet_embed"):
+            self.need(getattr(self, k) >= 1, k, "must be >= 1")
+
+
+@dataclass
+class WQMixSettings(MixerSettings):
+    central_embed: int = 256
+    """Width of the unrestricted central Q*."""
+    wqmix_alpha: float = 0.1
+    """Weight of the QMIX loss outside the "good" set."""
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(self.central_embed >= 1, "central_embed", "must be >= 1")
+        self.need(self.wqmix_alpha >= 0, "wqmix_alpha", "must be >= 0")
 
 
 class AgentQPolicy(RecurrentPolicy):
@@ -215,7 +244,7 @@ class VDN(MixingAlgorithm):
         return self.td_loss(s, self.mix(s), s.q_target_greedy.sum(-1))
 
 
-@register("qmix")
+@register("qmix", settings=MixerSettings)
 class QMIX(MixingAlgorithm):
     """Q_tot = monotone mixer(Q_1..Q_N; s); TD on Q_tot with a target mixer."""
 
@@ -289,7 +318,7 @@ class WeightedQMIX(MixingAlgorithm):
         return loss_qmix + loss_central, stats
 
 
-@register("cw_qmix")
+@register("cw_qmix", settings=WQMixSettings)
 class CWQMIX(WeightedQMIX):
     """Centrally weighted: w = 1 where u is Q_tot's greedy joint action or
     y > Q*(s, u*) (u* = argmax Q_tot(s, .)); alpha elsewhere."""
@@ -301,7 +330,7 @@ class CWQMIX(WeightedQMIX):
         return is_greedy | (y > q_star_greedy)
 
 
-@register("ow_qmix")
+@register("ow_qmix", settings=WQMixSettings)
 class OWQMIX(WeightedQMIX):
     """Optimistically weighted: w = 1 where Q_tot(s, u) < y (underestimated); alpha else."""
 

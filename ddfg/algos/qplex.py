@@ -13,16 +13,28 @@ A_i <= 0 with equality at the per-agent argmax, so that argmax is the greedy joi
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.mixing import MixingAlgorithm, Step
+from ddfg.algos.mixing import MixerSettings, MixingAlgorithm, Step
 from ddfg.algos.ops import masked_max, pick
 from ddfg.mixers import QPlexMixer
 
 
-@register("qplex")
+@dataclass
+class QPlexSettings(MixerSettings):
+    qplex_heads: int = 4
+    """Attention heads of the lambda network."""
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(self.qplex_heads >= 1, "qplex_heads", "must be >= 1")
+
+
+@register("qplex", settings=QPlexSettings)
 class QPLEX(MixingAlgorithm):
     def make_mixer(self) -> nn.Module:
         a = self.cfg.algo

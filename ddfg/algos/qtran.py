@@ -15,11 +15,13 @@ state; only L_td trains it, L_opt/L_nopt train the utilities and V_jt.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 
 from ddfg.algos import register
-from ddfg.algos.mixing import MixingAlgorithm, Step
+from ddfg.algos.mixing import MixerSettings, MixingAlgorithm, Step
 from ddfg.algos.ops import masked_mean, pick
 from ddfg.mixers import QTranJointQ, QTranJointV
 
@@ -36,7 +38,13 @@ class QTranNets(nn.Module):
         self.v = QTranJointV(H, S, a.mixing_embed, a.hypernet_embed)
 
 
-@register("qtran")
+@dataclass
+class QTranSettings(MixerSettings):
+    qtran_opt_weight: float = 1.0
+    qtran_nopt_weight: float = 0.1
+
+
+@register("qtran", settings=QTranSettings)
 class QTRAN(MixingAlgorithm):
     def make_mixer(self) -> nn.Module:
         return QTranNets(self.cfg, self.spec)

@@ -15,11 +15,15 @@ the stored next-step graph (double Q: online DP, target net scores).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import torch
 from torch import Tensor
 
 from ddfg.algos import register
 from ddfg.algos.dcg import PairwiseCG, PairwisePolicy
+from ddfg.algos.settings import CoordinationSettings
 from ddfg.coordination import (
     edges_to_adjacency,
     forest_dp,
@@ -63,6 +67,12 @@ class SOPCGPolicy(PairwisePolicy):
         return actions
 
 
-@register("sopcg")
+@dataclass
+class SOPCGSettings(CoordinationSettings):
+    sopcg_graph: Literal["tree", "matching"] = "tree"
+    """The graph class: tree (greedy maximum spanning tree, exact DP) | matching."""
+
+
+@register("sopcg", settings=SOPCGSettings)
 class SOPCG(PairwiseCG):
     policy_cls = SOPCGPolicy

@@ -4,5 +4,8 @@
 # Q_tot's greedy joint action or the target exceeds Q*(s, u*), alpha elsewhere.
 algo:
   name: cw_qmix
-  # kept at default.yaml's values: lr_q 1e-3 (the paper's lr for CW-QMIX), central_embed 256
-  # (Q* width), wqmix_alpha 0.1, mixing_embed 32, hypernet_embed 64 (reference-notes)
+  # lr_q: default.yaml's 1e-3, the paper's lr for CW-QMIX
+  central_embed: 256         # width of the unrestricted central Q*
+  wqmix_alpha: 0.1           # weight of the QMIX loss outside the "good" set
+  mixing_embed: 32           # mixer width
+  hypernet_embed: 64         # hidden width of its hypernetworks

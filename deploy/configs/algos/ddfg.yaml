@@ -1,3 +1,32 @@
-# DDFG: dynamic factor graphs from a learned graph policy (defaults are in default.yaml).
+# DDFG: dynamic factor graphs from a learned (or uniform) graph policy, max-plus on them.
+# Its settings (ddfg/algos/ddfg.py: DDFGSettings); the common ones are in default.yaml.
 algo:
   name: ddfg
+  graph_policy: random       # random (uniform: the paper's published runs) | learned | full | none
+  max_order: 3               # Dmax
+  n_factors: null            # M; null = floor(C(N, Dmax) * factor_fraction)
+  factor_fraction: 0.3
+  cp_rank: 1                 # K
+  qtot_scaling: mean         # mean (per order, summed over orders) | sum
+  maxplus_iterations: 4
+  maxplus_damping: 0.0
+  maxplus_variant: exact     # | paper_code (released code's rule, slow) | paper_code_acting
+  hyper_condition: state     # state | obs_embed
+  hyper_hidden: 64
+  graph_embed: 32
+  lr_v: 0.0005
+  lr_graph: 0.00001
+  graph_init_gain: 0.0       # logit layer init x this; 0: exactly uniform (paper's code: 0.01)
+  graph_train_start: 0       # env steps before the graph policy trains (paper's code: never)
+  grad_clip_graph: 0.5
+  gae_lambda: 0.97
+  ppo_clip: 0.2
+  ppo_epochs: 10
+  entropy_coef: 0.01
+  cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
+  v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
+  td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)
+  td_over_weight_finish: 1.0 # anneal td_over_weight linearly to this (null: constant) ...
+  td_over_anneal_start: 300000  # ... from this env step ...
+  td_over_anneal_steps: 700000  # ... over this many env steps (1M on: the paper's MSE)
+  overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)

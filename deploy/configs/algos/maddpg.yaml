@@ -8,6 +8,8 @@ algo:
   name: maddpg
   lr_q: 0.0007               # critic lr: the paper's 7e-4 for MADDPG on predator-prey
   lr_actor: 0.0007           # actor lr: the same 7e-4 (the paper gives one lr per method)
-  # kept at default.yaml's values: maddpg_tau 0.01 (per gradient step), gumbel_temperature
-  # 1.0, maddpg_action_reg 0.001 (reference-notes: mean(logits^2) weight), grad_clip_q 10
-  # (both the critic and the actor), hidden_dim 64 (actor GRU and critic MLP width)
+  maddpg_tau: 0.01           # soft target rate per gradient step
+  gumbel_temperature: 1.0
+  maddpg_action_reg: 0.001   # reference-notes: weight of mean(logits^2)
+  # default.yaml's grad_clip_q 10 (both the critic and the actor) and hidden_dim 64 (actor
+  # GRU and critic MLP width)

@@ -3,5 +3,5 @@
 algo:
   name: qmix
   lr_q: 0.0007  # the paper's 7e-4 for QMIX on predator-prey (appendix D)
-  # kept at default.yaml's values: mixing_embed 32 (mixer width), hypernet_embed 64
-  # (hypernetwork hidden width), as reference-notes give them
+  mixing_embed: 32           # mixer width (reference-notes)
+  hypernet_embed: 64         # hidden width of its hypernetworks

@@ -4,5 +4,6 @@
 algo:
   name: qplex
   lr_q: 0.0007  # the paper's 7e-4 for QPLEX on predator-prey (appendix D; its SMAC runs 1e-4)
-  # kept at default.yaml's values: qplex_heads 4 (reference-notes), mixing_embed 32 (the
-  # transformation's hypernetworks), hypernet_embed 64 (the attention networks)
+  qplex_heads: 4             # attention heads of lambda (reference-notes)
+  mixing_embed: 32           # the transformation's hypernetworks
+  hypernet_embed: 64         # the attention networks

@@ -3,6 +3,7 @@
 algo:
   name: qtran
   lr_q: 0.0007  # the paper's 7e-4 for QTRAN on predator-prey (appendix D)
-  # kept at default.yaml's values: qtran_opt_weight 1, qtran_nopt_weight 0.1 (reference-notes;
-  # DCG's runs used 10), mixing_embed 32 (joint nets' width), hypernet_embed 64 (their
-  # per-agent encoders)
+  qtran_opt_weight: 1.0      # reference-notes
+  qtran_nopt_weight: 0.1     # reference-notes; DCG's runs used 10
+  mixing_embed: 32           # the joint nets' width
+  hypernet_embed: 64         # their per-agent encoders

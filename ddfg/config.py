@@ -16,7 +16,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import yaml
 
@@ -50,33 +50,45 @@ class RunConfig:
     truncation), so episodes end spread over time instead of envs_per_actor at once."""
 
 
+class Settings:
+    """A section whose settings class its ``name`` picks (algo: the family, env: the
+    environment); the owner of the class registers it beside its code."""
+
+    section: ClassVar[str]
+
+    def need(self, ok: bool, key: str, why: str) -> None:
+        """``ConfigError`` naming ``<section>.<key>`` and its value unless ``ok``."""
+        if not ok:
+            raise ConfigError(f"config key {self.section}.{key}={getattr(self, key)!r}: {why}")
+
+
 @dataclass
-class EnvConfig:
-    name: str = "hopp"
-    grid_size: int = 10
+class EnvConfig(Settings):
+    """The settings every environment reads. An env's own settings subclass this and are
+    registered with it (``ddfg.envs.registry``); ``cfg.env`` is an instance of the one
+    ``env.name`` picks (HO-PP's: ``ddfg.envs.hopp.HOPPRules`` plus these)."""
+
+    section: ClassVar[str] = "env"
+    name: str = ""
+    """The environment (``ddfg.envs.registry.ENVS``); its default is default.yaml's."""
     n_agents: int = 9
-    n_prey: int = 6
-    n_catchers: int = 3
-    penalty: float = -1.0
-    time_penalty: float = 0.0
     max_steps: int = 200
-    obs_radius: int = 2
-    capture_neighbourhood: Literal[4, 8] = 8
-    catch_neighbourhood: Literal[4, 8] = 8
-    mask_occupied: bool = True
-    """HO-PP/PP: a move into an occupied cell is masked; false: only moves into walls are
-    (an occupied target makes the move fail, as in the paper's code)."""
-    factory: str | None = None
-    """For env.name=pettingzoo: "package.module:function" returning a ParallelEnv."""
+    """The episode limit (a truncation, bootstrapped unless algo.time_limit_terminal)."""
     kwargs: dict = field(default_factory=dict)
+    """More arguments of the env's constructor (see the env's YAML)."""
+
+    def validate(self) -> None:
+        self.need(self.n_agents >= 1, "n_agents", "must be >= 1")
+        self.need(self.max_steps >= 1, "max_steps", "must be >= 1")
 
 
 @dataclass
-class AlgoConfig:
+class AlgoConfig(Settings):
     """The settings every family reads. A family's own settings subclass this and come
     with its ``@register(name, settings=...)`` (``ddfg.algos``); ``cfg.algo`` is an
     instance of the one ``algo.name`` picks, so a key no such class has is an error."""
 
+    section: ClassVar[str] = "algo"
     name: str = ""
     """The family (``ddfg.algos.known()``); its default is default.yaml's."""
     hidden_dim: int = 64
@@ -106,11 +118,6 @@ class AlgoConfig:
     time_limit_terminal: bool = False
     """Count an episode cut by the env's step limit as terminal in the TD targets (the
     paper's code); false: bootstrap through the truncation."""
-
-    def need(self, ok: bool, key: str, why: str) -> None:
-        """``ConfigError`` naming ``algo.<key>`` and its value unless ``ok``."""
-        if not ok:
-            raise ConfigError(f"config key algo.{key}={getattr(self, key)!r}: {why}")
 
     def validate(self) -> None:
         """Value checks; a family's settings extend them (call ``super().validate()``)."""
@@ -179,8 +186,8 @@ class CheckpointConfig:
 @dataclass
 class Config:
     run: RunConfig = field(default_factory=RunConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    algo: AlgoConfig = field(default_factory=lambda: default_algo())
+    env: EnvConfig = field(default_factory=lambda: default_settings("env"))
+    algo: AlgoConfig = field(default_factory=lambda: default_settings("algo"))
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     transport: TransportConfig = field(default_factory=TransportConfig)
@@ -191,37 +198,59 @@ class Config:
         return dataclasses.asdict(self)
 
 
-def algo_settings(name: str) -> type[AlgoConfig]:
-    """The settings class of family ``name`` (``ConfigError`` listing the known ones)."""
-    from ddfg.algos import get, known  # lazy: the registry imports torch
+def _registry(section: str):
+    """(settings class of a name, the known names) of an owned section."""
+    if section == "algo":
+        from ddfg import algos  # lazy: the registry imports torch
 
+        return (lambda name: algos.get(name).settings), algos.known
+    from ddfg.envs import registry
+
+    return registry.env_settings, registry.known_envs
+
+
+def settings_class(section: str, name: str) -> type[Settings]:
+    """The settings class of ``<section>.name=name`` (``ConfigError`` listing the known)."""
+    get, known = _registry(section)
     try:
-        return get(name).settings
+        return get(name)
     except ValueError:
+        what = "algorithm" if section == "algo" else "environment"
         raise ConfigError(
-            f"config key algo.name={name!r} is not a known algorithm (known: {', '.join(known())})"
+            f"config key {section}.name={name!r} is not a known {what} "
+            f"(known: {', '.join(known())})"
         ) from None
 
 
-def default_algo() -> AlgoConfig:
-    """default.yaml's family with its settings' defaults."""
-    name = _read_yaml(CONFIG_DIR / "default.yaml").get("algo", {}).get("name")
-    return algo_settings(str(name))(name=str(name))
+def algo_settings(name: str) -> type[AlgoConfig]:
+    return settings_class("algo", name)
 
 
-def _owners(key: str) -> list[str]:
-    """The families whose settings have ``key``."""
-    from ddfg.algos import known
+def default_settings(section: str) -> Settings:
+    """default.yaml's choice for an owned section with its settings' defaults."""
+    name = str(_read_yaml(CONFIG_DIR / "default.yaml").get(section, {}).get("name"))
+    return settings_class(section, name)(name=name)
 
-    return [n for n in known() if key in {f.name for f in dataclasses.fields(algo_settings(n))}]
+
+def _field_names(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
 
 
-def _owner_default(key: str) -> Any:
-    owner = algo_settings(_owners(key)[0])
-    return {f.name: f for f in dataclasses.fields(owner)}[key].default
+def _owners(section: str, key: str) -> list[str]:
+    """The names whose settings in ``section`` have ``key``."""
+    _, known = _registry(section)
+    return [n for n in known() if key in _field_names(settings_class(section, n))]
+
+
+def _owner_default(section: str, key: str) -> Any:
+    owner = settings_class(section, _owners(section, key)[0])
+    f = {f.name: f for f in dataclasses.fields(owner)}[key]
+    return f.default_factory() if f.default is dataclasses.MISSING else f.default
 
 
 # --- loading ---------------------------------------------------------------------------------
+
+OWNED = ("env", "algo")  # sections whose settings class their name picks
 
 
 def _read_yaml(path: Path) -> dict:
@@ -306,10 +335,10 @@ def from_dict(data: dict) -> Config:
             raise ConfigError(_unknown(sec, list(fields), "section"))
         if not isinstance(value, dict):
             raise ConfigError(f"config section {sec!r} must be a mapping, got {value!r}")
-        if sec == "algo":
-            value = {"name": default_algo().name, **value}
-            cls = algo_settings(str(value["name"]))
-            value = _own_algo_keys(cls, value)
+        if sec in OWNED:
+            value = {"name": default_settings(sec).name, **value}
+            cls = settings_class(sec, str(value["name"]))
+            value = _own_keys(sec, cls, value)
         else:
             cls = fields[sec].default_factory
         sections[sec] = _build_section(sec, cls, value)
@@ -320,20 +349,20 @@ def from_dict(data: dict) -> Config:
     return cfg
 
 
-def _own_algo_keys(cls: type[AlgoConfig], values: dict) -> dict:
-    """``values`` without the keys of other families that stand at their default (as a
-    config.yaml from before families owned their settings holds them); ``ConfigError``
+def _own_keys(section: str, cls: type[Settings], values: dict) -> dict:
+    """``values`` without the keys of other algorithms (envs) that stand at their default
+    (as a config.yaml from before they owned their settings holds them); ``ConfigError``
     naming the owners for one set to anything else."""
-    mine = {f.name for f in dataclasses.fields(cls)}
+    mine = _field_names(cls)
     out = {}
     for k, v in values.items():
-        owners = [] if k in mine else _owners(k)
+        owners = [] if k in mine else _owners(section, k)
         if not owners:
             out[k] = v  # ours, or unknown: _build_section names it
-        elif v != _owner_default(k):
+        elif v != _owner_default(section, k):
             raise ConfigError(
-                f"config key algo.{k} belongs to {', '.join(owners)}; "
-                f"algo.name={values.get('name')} does not use it"
+                f"config key {section}.{k} belongs to {', '.join(owners)}; "
+                f"{section}.name={values.get('name')} does not use it"
             )
     return out
 
@@ -398,11 +427,13 @@ def _coerce(key: str, tp: Any, v: Any) -> Any:
 
 def validate(cfg: Config) -> None:
     """Value checks that name the key; called by every loader."""
-    if type(cfg.algo) is not algo_settings(cfg.algo.name):
-        raise ConfigError(
-            f"config section algo is a {type(cfg.algo).__name__}, but algo.name="
-            f"{cfg.algo.name!r} reads {algo_settings(cfg.algo.name).__name__}"
-        )
+    for sec in OWNED:
+        section, cls = getattr(cfg, sec), settings_class(sec, getattr(cfg, sec).name)
+        if type(section) is not cls:
+            raise ConfigError(
+                f"config section {sec} is a {type(section).__name__}, but {sec}.name="
+                f"{section.name!r} reads {cls.__name__}"
+            )
     for sec in dataclasses.fields(cfg):
         section = getattr(cfg, sec.name)
         for name, tp in typing.get_type_hints(type(section)).items():
@@ -414,25 +445,14 @@ def validate(cfg: Config) -> None:
             sec, name = key.split(".")
             raise ConfigError(f"config key {key}={getattr(getattr(cfg, sec), name)!r}: {why}")
 
-    r, e, rp = cfg.run, cfg.env, cfg.replay
+    r, rp = cfg.run, cfg.replay
     check(r.num_actors >= 1, "run.num_actors", "needs at least 1 actor")
     check(r.envs_per_actor >= 1, "run.envs_per_actor", "must be >= 1")
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
     check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
     check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
-    check(e.penalty <= 0, "env.penalty", "the miscoordination penalty must be <= 0")
-    check(e.time_penalty <= 0, "env.time_penalty", "the time penalty must be <= 0")
-    check(e.n_agents >= 1, "env.n_agents", "must be >= 1")
-    check(e.max_steps >= 1, "env.max_steps", "must be >= 1")
-    if e.name in ("hopp", "pp"):
-        check(
-            e.n_agents + e.n_prey <= e.grid_size**2,
-            "env.n_prey",
-            f"more entities ({e.n_agents} agents + {e.n_prey} prey) than cells "
-            f"({e.grid_size}x{e.grid_size})",
-        )
-        check(e.n_catchers >= 1, "env.n_catchers", "must be >= 1")
+    cfg.env.validate()
     cfg.algo.validate()
     check(rp.q_episodes >= rp.batch_episodes, "replay.q_episodes", "must be >= batch_episodes")
     check(rp.graph_episodes >= 1, "replay.graph_episodes", "must be >= 1")
@@ -509,22 +529,24 @@ PREDATING: dict[str, dict[str, Any]] = {
 def with_defaults(stored: dict) -> dict:
     """A stored config (config.yaml, a checkpoint's) as its run ran: the keys it predates
     filled in with the behaviour from before the key (``PREDATING``), else the default (a
-    setting added at its default is the old behaviour), and the settings of other families
-    that configs from before families owned their settings carry dropped."""
+    setting added at its default is the old behaviour), and the settings of other
+    algorithms and envs that configs from before they owned their settings carry dropped."""
     filled = copy.deepcopy(stored)
-    name = str((filled.get("algo") or {}).get("name", default_algo().name))
-    mine = {f.name for f in dataclasses.fields(algo_settings(name))}
+    classes = {}
+    for sec in OWNED:
+        name = str((filled.get(sec) or {}).get("name", default_settings(sec).name))
+        classes[sec] = settings_class(sec, name)(name=name)
     for sec, keys in PREDATING.items():
         section = filled.setdefault(sec, {})
         if not isinstance(section, dict):
             continue
         for k, v in keys.items():
-            if sec != "algo" or k in mine:  # only where the family reads it
+            if sec not in OWNED or k in _field_names(classes[sec]):  # only where it is read
                 section.setdefault(k, v)
-    if isinstance(filled.get("algo"), dict):
-        filled["algo"] = {k: v for k, v in filled["algo"].items() if k in mine}
-    defaults = Config(algo=algo_settings(name)(name=name)).to_dict()
-    return _merge(defaults, filled)
+    for sec, obj in classes.items():
+        if isinstance(filled.get(sec), dict):
+            filled[sec] = {k: v for k, v in filled[sec].items() if k in _field_names(obj)}
+    return _merge(Config(**classes).to_dict(), filled)
 
 
 def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:

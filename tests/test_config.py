@@ -348,3 +348,27 @@ def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
     assert "td_over_weight" not in C.with_defaults({"algo": {"name": "vdn"}})["algo"]
     # a new run takes today's defaults
     assert C.with_defaults(C.Config().to_dict()) == C.Config().to_dict()
+
+
+def test_an_env_owns_its_settings():
+    from ddfg.envs.hopp import HOPPRules
+
+    cfg = load_config()
+    assert type(cfg.env).__name__ == "HOPPSettings"
+    # HO-PP's rules are spelled once: the config's env keys are their fields + the common ones
+    common = {f.name for f in dataclasses.fields(C.EnvConfig)}
+    rules = {f.name for f in dataclasses.fields(HOPPRules)}
+    assert set(C.stored_dict(cfg)["env"]) == common | rules
+    assert "grid_size" not in C.stored_dict(load_config(None, ["env.name=matrix"]))["env"]
+    with pytest.raises(ConfigError, match=r"env\.grid_size belongs to hopp, pp; env\.name=matrix"):
+        load_config(None, ["env.name=matrix", "env.grid_size=5"])
+    with pytest.raises(ConfigError, match=r"env\.name='nope' is not a known environment"):
+        load_config(None, ["env.name=nope"])
+    with pytest.raises(ConfigError, match=r"env\.obs_radius must be >= 0, got -1"):
+        load_config(None, ["env.obs_radius=-1"])
+    with pytest.raises(ConfigError, match=r"env\.invalid_action='skip' is not one of"):
+        load_config(None, ["env.invalid_action=skip"])
+    # a config.yaml from before envs owned their settings (every env's keys) resumes as is
+    old = cfg.to_dict()
+    old["env"]["factory"] = None
+    assert C.with_defaults(old) == cfg.to_dict()

@@ -22,8 +22,8 @@ from ddfg.envs.hopp import (
     CAPTURE_REWARD,
     N_ACTIONS,
     ORIGINAL_PP,
+    HOPPRules,
     validate_placement,
-    validate_settings,
 )
 
 EMPTY, AGENT, PREY = 0, 1, 2
@@ -275,48 +275,17 @@ class BatchHOPredatorPrey:
         n_envs: int,
         seeds: None | int | Sequence = None,
         *,
-        grid_size: int = 10,
-        n_agents: int = 9,
-        n_prey: int = 6,
-        n_catchers: int = 3,
-        penalty: float = -1.0,
-        time_penalty: float = 0.0,
-        max_steps: int = 200,
-        obs_radius: int = 2,
-        capture_neighbourhood: int = 8,
-        catch_neighbourhood: int = 8,
-        mask_occupied: bool = True,
-        invalid_action: str = "stay",
+        rules: HOPPRules | None = None,
+        **settings,
     ):
-        validate_settings(
-            grid_size=grid_size,
-            n_agents=n_agents,
-            n_prey=n_prey,
-            n_catchers=n_catchers,
-            penalty=penalty,
-            time_penalty=time_penalty,
-            max_steps=max_steps,
-            obs_radius=obs_radius,
-            capture_neighbourhood=capture_neighbourhood,
-            catch_neighbourhood=catch_neighbourhood,
-            mask_occupied=mask_occupied,
-            invalid_action=invalid_action,
-        )
+        """``rules`` or its fields as keywords (``BatchHOPredatorPrey(4, n_agents=3)``)."""
+        rules = HOPPRules.of(rules, settings)
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
         b = self.n_envs = int(n_envs)
-        n = self.n_agents = int(n_agents)
-        p = self.n_prey = int(n_prey)
-        g = self.grid_size = int(grid_size)
-        self.n_catchers = int(n_catchers)
-        self.penalty = float(penalty)
-        self.time_penalty = float(time_penalty)
-        self.max_steps = self.episode_limit = int(max_steps)
-        self.obs_radius = int(obs_radius)
-        self.capture_neighbourhood = int(capture_neighbourhood)
-        self.catch_neighbourhood = int(catch_neighbourhood)
-        self.mask_occupied = bool(mask_occupied)
-        self.invalid_action = invalid_action
+        rules.apply(self)
+        n, p, g = self.n_agents, self.n_prey, self.grid_size
+        self.episode_limit = self.max_steps
         self.obs_dim = 2 * (2 * self.obs_radius + 1) ** 2
         self.state_dim = 2 * g * g
 

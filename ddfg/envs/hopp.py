@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -58,64 +60,104 @@ def _is_int(x) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
-def validate_settings(
-    *,
-    grid_size,
-    n_agents,
-    n_prey,
-    n_catchers,
-    penalty,
-    time_penalty,
-    max_steps,
-    obs_radius,
-    capture_neighbourhood,
-    catch_neighbourhood,
-    mask_occupied=True,
-    invalid_action="stay",
-) -> None:
-    """Raise ValueError naming the first bad setting. Shared by the single and batch envs."""
-    ints = dict(
-        grid_size=grid_size,
-        n_agents=n_agents,
-        n_prey=n_prey,
-        n_catchers=n_catchers,
-        max_steps=max_steps,
-        obs_radius=obs_radius,
-        capture_neighbourhood=capture_neighbourhood,
-        catch_neighbourhood=catch_neighbourhood,
-    )
-    for name, value in ints.items():
-        if not _is_int(value):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-    for name, low in (
-        ("grid_size", 1),
-        ("n_agents", 1),
-        ("n_prey", 1),
-        ("n_catchers", 1),
-        ("max_steps", 1),
-        ("obs_radius", 0),
-    ):
-        if ints[name] < low:
-            raise ValueError(f"{name} must be >= {low}, got {ints[name]}")
-    if not isinstance(mask_occupied, (bool, np.bool_)):
-        raise ValueError(f"mask_occupied must be true or false, got {mask_occupied!r}")
-    for name in ("capture_neighbourhood", "catch_neighbourhood"):
-        if ints[name] not in (4, 8):
-            raise ValueError(f"{name} must be 4 or 8, got {ints[name]}")
-    for name, value in (("penalty", penalty), ("time_penalty", time_penalty)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(f"{name} must be a number <= 0, got {value!r}")
-        if not math.isfinite(value) or value > 0:
-            raise ValueError(f"{name} must be a finite number <= 0, got {value!r}")
-    if n_agents + n_prey > grid_size**2:
-        raise ValueError(
-            f"more entities than cells: n_agents + n_prey = {n_agents + n_prey} > "
-            f"grid_size**2 = {grid_size**2}"
+@dataclass
+class HOPPRules:
+    """HO-PP's settings, the one place they are spelled: the single and the batch env take
+    them (as keywords or ``rules=``), and ``env.*`` of a ``hopp``/``pp`` config is this
+    plus the common env keys (``ddfg.envs.registry``)."""
+
+    grid_size: int = 10
+    n_agents: int = 9
+    n_prey: int = 6
+    n_catchers: int = 3
+    penalty: float = -1.0
+    """Added once per prey that 1 .. n_catchers-1 agents try to catch."""
+    time_penalty: float = 0.0
+    max_steps: int = 200
+    obs_radius: int = 2
+    capture_neighbourhood: Literal[4, 8] = 8
+    """Cells around a prey whose catching agents count (8: with diagonals)."""
+    catch_neighbourhood: Literal[4, 8] = 8
+    """Cells around an agent where a prey makes catch available."""
+    mask_occupied: bool = True
+    """A move into an occupied cell is masked; false: only moves into walls are (an
+    occupied target makes the move fail, as in the paper's code)."""
+    invalid_action: Literal["stay", "raise"] = "stay"
+    """An unavailable action is executed as stay, or raises ValueError."""
+
+    def check(self) -> HOPPRules:
+        """Raise ValueError naming the first bad setting; else the rules with plain Python
+        numbers (numpy scalars converted)."""
+        ints = {
+            k: getattr(self, k)
+            for k in (
+                "grid_size",
+                "n_agents",
+                "n_prey",
+                "n_catchers",
+                "max_steps",
+                "obs_radius",
+                "capture_neighbourhood",
+                "catch_neighbourhood",
+            )
+        }
+        for name, value in ints.items():
+            if not _is_int(value):
+                raise ValueError(f"{name} must be an integer, got {value!r}")
+        for name, low in (
+            ("grid_size", 1),
+            ("n_agents", 1),
+            ("n_prey", 1),
+            ("n_catchers", 1),
+            ("max_steps", 1),
+            ("obs_radius", 0),
+        ):
+            if ints[name] < low:
+                raise ValueError(f"{name} must be >= {low}, got {ints[name]}")
+        if not isinstance(self.mask_occupied, (bool, np.bool_)):
+            raise ValueError(f"mask_occupied must be true or false, got {self.mask_occupied!r}")
+        for name in ("capture_neighbourhood", "catch_neighbourhood"):
+            if ints[name] not in (4, 8):
+                raise ValueError(f"{name} must be 4 or 8, got {ints[name]}")
+        for name in ("penalty", "time_penalty"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.integer, np.floating)
+            ):
+                raise ValueError(f"{name} must be a number <= 0, got {value!r}")
+            if not math.isfinite(value) or value > 0:
+                raise ValueError(f"{name} must be a finite number <= 0, got {value!r}")
+        n, p, g = ints["n_agents"], ints["n_prey"], ints["grid_size"]
+        if n + p > g**2:
+            raise ValueError(
+                f"more entities than cells: n_agents + n_prey = {n + p} > grid_size**2 = {g**2}"
+            )
+        if self.invalid_action not in INVALID_ACTION_MODES:
+            raise ValueError(
+                f"invalid_action must be one of {INVALID_ACTION_MODES}, got {self.invalid_action!r}"
+            )
+        plain = {k: int(v) for k, v in ints.items()}
+        plain.update(
+            penalty=float(self.penalty),
+            time_penalty=float(self.time_penalty),
+            mask_occupied=bool(self.mask_occupied),
+            invalid_action=self.invalid_action,
         )
-    if invalid_action not in INVALID_ACTION_MODES:
-        raise ValueError(
-            f"invalid_action must be one of {INVALID_ACTION_MODES}, got {invalid_action!r}"
-        )
+        return HOPPRules(**plain)
+
+    @classmethod
+    def of(cls, rules: HOPPRules | None, settings: dict) -> HOPPRules:
+        """``rules`` or the keywords ``settings`` (not both), checked."""
+        if rules is not None and settings:
+            raise ValueError(f"give rules= or keywords, not both (got {sorted(settings)})")
+        rules = rules if rules is not None else cls(**settings)  # TypeError names a bad key
+        return HOPPRules(**{f.name: getattr(rules, f.name) for f in fields(HOPPRules)}).check()
+
+    def apply(self, env) -> None:
+        """Set the rules as attributes of ``env`` (``env.grid_size`` etc.)."""
+        env.rules = self
+        for f in fields(self):
+            setattr(env, f.name, getattr(self, f.name))
 
 
 def validate_placement(options: Mapping, grid_size: int, n_agents: int, n_prey: int):
@@ -166,53 +208,17 @@ class HOPredatorPrey(ParallelEnv):
     metadata = {"render_modes": ["rgb_array"], "name": "hopp_v0", "is_parallelizable": True}
 
     def __init__(
-        self,
-        grid_size: int = 10,
-        n_agents: int = 9,
-        n_prey: int = 6,
-        n_catchers: int = 3,
-        penalty: float = -1.0,
-        time_penalty: float = 0.0,
-        max_steps: int = 200,
-        obs_radius: int = 2,
-        capture_neighbourhood: int = 8,
-        catch_neighbourhood: int = 8,
-        render_mode: str | None = None,
-        invalid_action: str = "stay",
-        mask_occupied: bool = True,
+        self, *, render_mode: str | None = None, rules: HOPPRules | None = None, **settings
     ):
-        validate_settings(
-            grid_size=grid_size,
-            n_agents=n_agents,
-            n_prey=n_prey,
-            n_catchers=n_catchers,
-            penalty=penalty,
-            time_penalty=time_penalty,
-            max_steps=max_steps,
-            obs_radius=obs_radius,
-            capture_neighbourhood=capture_neighbourhood,
-            catch_neighbourhood=catch_neighbourhood,
-            mask_occupied=mask_occupied,
-            invalid_action=invalid_action,
-        )
+        """``rules`` or its fields as keywords (``HOPredatorPrey(n_agents=4)``)."""
+        rules = HOPPRules.of(rules, settings)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.grid_size = int(grid_size)
-        self.n_agents = int(n_agents)
-        self.n_prey = int(n_prey)
-        self.n_catchers = int(n_catchers)
-        self.penalty = float(penalty)
-        self.time_penalty = float(time_penalty)
-        self.max_steps = int(max_steps)
-        self.obs_radius = int(obs_radius)
-        self.capture_neighbourhood = int(capture_neighbourhood)
-        self.catch_neighbourhood = int(catch_neighbourhood)
-        self.mask_occupied = bool(mask_occupied)
+        rules.apply(self)
         self.render_mode = render_mode
-        self.invalid_action = invalid_action
 
-        self._capture_offsets = ORTHOGONAL + (DIAGONAL if capture_neighbourhood == 8 else ())
-        self._catch_offsets = ORTHOGONAL + (DIAGONAL if catch_neighbourhood == 8 else ())
+        self._capture_offsets = ORTHOGONAL + (DIAGONAL if rules.capture_neighbourhood == 8 else ())
+        self._catch_offsets = ORTHOGONAL + (DIAGONAL if rules.catch_neighbourhood == 8 else ())
         self._window = 2 * self.obs_radius + 1
         self.obs_dim = 2 * self._window**2
         self.state_dim = 2 * self.grid_size**2

@@ -1,7 +1,9 @@
 """``env.name`` -> batch env factory. Actors, learner and evaluation build envs here only.
 
-Each entry is ``factory(env_cfg, n_envs, seed)`` returning a batch env: a
-``ddfg.envs.base.BatchEnv``, the contract every env implements. For the adapter-based
+Each entry is ``(factory, settings)``: ``factory(env_cfg, n_envs, seed)`` returns a batch
+env (a ``ddfg.envs.base.BatchEnv``, the contract every env implements) and ``settings`` is
+the dataclass ``cfg.env`` is for that name (``ddfg.config.EnvConfig`` or a subclass with
+the env's own keys). For the adapter-based
 entries ``env.kwargs`` go to the env constructor, except ``env.kwargs.adapter`` (a
 mapping), which goes to ``BatchParallelEnv``: ``team_reward`` ("mean" | "sum") and
 ``episode_metrics`` (info keys kept per episode).
@@ -10,10 +12,14 @@ mapping), which goes to ``BatchParallelEnv``: ``team_reward`` ("mean" | "sum") a
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from ddfg.config import EnvConfig
 from ddfg.envs.batch_hopp import BatchHOPredatorPrey
+from ddfg.envs.hopp import HOPPRules
 from ddfg.envs.matrix_game import BatchMatrixGame
 from ddfg.envs.pettingzoo_adapter import BatchParallelEnv, EnvAdapterError, load_factory
 from ddfg.spec import EnvSpec
@@ -21,25 +27,46 @@ from ddfg.spec import EnvSpec
 if TYPE_CHECKING:
     from ddfg import config as C
 
-_HOPP_KEYS = (
-    "grid_size",
-    "n_agents",
-    "n_prey",
-    "n_catchers",
-    "penalty",
-    "time_penalty",
-    "max_steps",
-    "obs_radius",
-    "capture_neighbourhood",
-    "catch_neighbourhood",
-    "mask_occupied",
-)
+
+@dataclass
+class HOPPSettings(HOPPRules, EnvConfig):
+    """env.* of hopp and pp: the common keys plus HO-PP's rules."""
+
+    def validate(self) -> None:
+        super().validate()
+        self.need(self.penalty <= 0, "penalty", "the miscoordination penalty must be <= 0")
+        self.need(self.time_penalty <= 0, "time_penalty", "the time penalty must be <= 0")
+        self.need(self.n_catchers >= 1, "n_catchers", "must be >= 1")
+        self.need(
+            self.n_agents + self.n_prey <= self.grid_size**2,
+            "n_prey",
+            f"more entities ({self.n_agents} agents + {self.n_prey} prey) than cells "
+            f"({self.grid_size}x{self.grid_size})",
+        )
+        try:
+            self.check()
+        except ValueError as e:
+            raise self.error(str(e)) from None
+
+    def error(self, why: str):
+        from ddfg.config import ConfigError
+
+        return ConfigError(f"config key env.{why}")
+
+
+@dataclass
+class PettingZooSettings(EnvConfig):
+    factory: str | None = None
+    """"package.module:function" returning a ParallelEnv (or a Gymnasium tuple-space env)."""
 
 
 def _hopp(env_cfg, n_envs: int, seed: int):
-    kwargs = {k: getattr(env_cfg, k) for k in _HOPP_KEYS}
-    kwargs.update(env_cfg.kwargs)
-    return BatchHOPredatorPrey(n_envs, seeds=seed, **kwargs)
+    rules = HOPPRules.of(
+        None, {f.name: getattr(env_cfg, f.name) for f in dataclasses.fields(HOPPRules)}
+    )
+    return BatchHOPredatorPrey(
+        n_envs, seeds=seed, rules=dataclasses.replace(rules, **env_cfg.kwargs)
+    )
 
 
 def _matrix(env_cfg, n_envs: int, seed: int):
@@ -236,25 +263,36 @@ def _smac(env_cfg, n_envs: int, seed: int):
 
 
 ENVS = {
-    "hopp": _hopp,
-    "pp": _hopp,
-    "matrix": _matrix,
-    "pettingzoo": _pettingzoo,
-    "pursuit": _pursuit,
-    "mpe_spread": _mpe_spread,
-    "lbf": _lbf,
-    "rware": _rware,
-    "smax": _smax,
-    "smac": _smac,
+    "hopp": (_hopp, HOPPSettings),
+    "pp": (_hopp, HOPPSettings),
+    "matrix": (_matrix, EnvConfig),
+    "pettingzoo": (_pettingzoo, PettingZooSettings),
+    "pursuit": (_pursuit, EnvConfig),
+    "mpe_spread": (_mpe_spread, EnvConfig),
+    "lbf": (_lbf, EnvConfig),
+    "rware": (_rware, EnvConfig),
+    "smax": (_smax, EnvConfig),
+    "smac": (_smac, EnvConfig),
 }
+
+
+def known_envs() -> list[str]:
+    return sorted(ENVS)
+
+
+def env_settings(name: str) -> type[EnvConfig]:
+    """The settings dataclass of ``env.name=name`` (ValueError naming the known ones)."""
+    if name not in ENVS:
+        raise ValueError(f"unknown env.name {name!r}; known: {', '.join(known_envs())}")
+    return ENVS[name][1]
 
 
 def make_batch_env(env_cfg, n_envs: int, seed: int):
     """A batch env of ``n_envs`` copies; env i is seeded ``seed + i``."""
     if env_cfg.name not in ENVS:
-        raise ValueError(f"unknown env.name {env_cfg.name!r}; known: {', '.join(sorted(ENVS))}")
+        raise ValueError(f"unknown env.name {env_cfg.name!r}; known: {', '.join(known_envs())}")
     try:
-        return ENVS[env_cfg.name](env_cfg, n_envs, seed)
+        return ENVS[env_cfg.name][0](env_cfg, n_envs, seed)
     except TypeError as e:  # an unexpected env.kwargs entry
         raise ValueError(f"env {env_cfg.name!r}: bad env.kwargs: {e}") from None
 

@@ -13,19 +13,10 @@ run:
   learner_restarts: 3        # processes mode: restarts of a learner killed by a signal
   stagger_episodes: true     # cut each env's first episode at a different length: a steady stream
 env:
+  # the settings every env reads; each env's own are in envs/<env.name>.yaml
   name: hopp
-  grid_size: 10
   n_agents: 9
-  n_prey: 6
-  n_catchers: 3
-  penalty: -1.0              # p: per prey with 1..n_catchers-1 catchers
-  time_penalty: 0.0          # r: per step
-  max_steps: 200
-  obs_radius: 2
-  capture_neighbourhood: 8
-  catch_neighbourhood: 8
-  mask_occupied: true        # false: only walls are masked (moves into agents/prey just fail)
-  factory: null              # env.name=pettingzoo: "package.module:function"
+  max_steps: 200             # the episode limit (a truncation: bootstrapped)
   kwargs: {}                 # extra keyword arguments for the env
 algo:
   # the settings every family reads; each family's own are in algos/<algo.name>.yaml

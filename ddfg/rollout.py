@@ -9,7 +9,6 @@ The same class runs in local mode, in actor processes, on Ray and in evaluation.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,31 +17,10 @@ import torch
 from ddfg.algos.base import Policy
 from ddfg.envs.registry import make_batch_env
 from ddfg.schedule import linear
+from protocol.schema import ARRAYS, EpisodeRecord, EpisodeSpec
 
 if TYPE_CHECKING:
     from ddfg import config as C
-
-
-@dataclass
-class EpisodeRecord:
-    """One finished episode (T steps). Field names match ``protocol.messages.Episode``."""
-
-    obs: np.ndarray  # [T+1, N, O]
-    state: np.ndarray  # [T+1, S]
-    avail: np.ndarray  # uint8 [T+1, N, A]
-    alive: np.ndarray  # uint8 [T+1, N]
-    actions: np.ndarray  # int16 [T, N]
-    rewards: np.ndarray  # float32 [T]
-    adjacency: np.ndarray  # bool [T+1, N, M]
-    graph_logp: np.ndarray  # float32 [T+1, M]
-    terminated: bool
-    episode_return: float
-    env_steps: int
-    weights_version: int
-    actor_id: int
-    incarnation: int
-    seq: int
-    seed: int
 
 
 def linear_epsilon(start: float, finish: float, anneal_steps: int) -> Callable[[int], float]:
@@ -75,22 +53,19 @@ class ActorWorker:
         self.greedy_graph = greedy_graph
         self.gen = torch.Generator().manual_seed(seed)
         B, N, L = env.n_envs, env.n_agents, env.episode_limit
-        A, M = env.n_actions, policy.n_factors
+        M = policy.n_factors
         self.B, self.N, self.M = B, N, M
         self.weights_version = 0
         self.global_env_steps = 0  # the learner's count (sets epsilon); local count otherwise
         self.env_steps = 0  # steps taken by this actor
         self.episodes = 0
         self.seq = 0
-        # per-env episode under construction, preallocated for the longest episode
-        self.b_obs = np.zeros((B, L + 1, N, env.obs_dim), dtype=env.obs_dtype)
-        self.b_state = np.zeros((B, L + 1, env.state_dim), dtype=env.state_dtype)
-        self.b_avail = np.zeros((B, L + 1, N, A), dtype=np.uint8)
-        self.b_alive = np.zeros((B, L + 1, N), dtype=np.uint8)
-        self.b_actions = np.zeros((B, L, N), dtype=np.int16)
-        self.b_rewards = np.zeros((B, L), dtype=np.float32)
-        self.b_adj = np.zeros((B, L + 1, N, M), dtype=bool)
-        self.b_logp = np.zeros((B, L + 1, M), dtype=np.float32)
+        # per-env episode under construction, preallocated for the longest episode: the
+        # episode schema's arrays with a leading env axis
+        self.spec = EpisodeSpec(
+            N, env.n_actions, env.obs_dim, env.state_dim, M, env.obs_dtype, env.state_dtype, L
+        )
+        self.buf = self.spec.allocate((B,))
         self.t = np.zeros(B, dtype=np.int64)
         self.limit = L
         self.cap = np.full(B, L, dtype=np.int64)  # steps after which an episode is cut
@@ -112,14 +87,11 @@ class ActorWorker:
         if global_env_steps is not None:
             self.global_env_steps = int(global_env_steps)
 
-    def _record_obs(self, envs: np.ndarray, obs, state, avail, alive, adj, logp) -> None:
+    def _record_obs(self, envs: np.ndarray, **step: np.ndarray) -> None:
+        """Store step t of the envs ``envs``: the arrays of the (T+1)-long fields."""
         t = self.t[envs]
-        self.b_obs[envs, t] = obs[envs]
-        self.b_state[envs, t] = state[envs]
-        self.b_avail[envs, t] = avail[envs]
-        self.b_alive[envs, t] = alive[envs]
-        self.b_adj[envs, t] = adj[envs]
-        self.b_logp[envs, t] = logp[envs]
+        for name, value in step.items():
+            self.buf[name][envs, t] = value[envs]
 
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
@@ -139,16 +111,16 @@ class ActorWorker:
         all_envs = np.arange(self.B)
         self._record_obs(
             all_envs,
-            self.obs,
-            self.state,
-            self.avail,
-            self.alive,
-            out.adjacency.numpy(),
-            out.logp.numpy(),
+            obs=self.obs,
+            state=self.state,
+            avail=self.avail,
+            alive=self.alive,
+            adjacency=out.adjacency.numpy(),
+            graph_logp=out.logp.numpy(),
         )
         obs, state, avail, reward, term, trunc = self.env.step(actions)
-        self.b_actions[all_envs, self.t] = actions
-        self.b_rewards[all_envs, self.t] = reward
+        self.buf["actions"][all_envs, self.t] = actions
+        self.buf["rewards"][all_envs, self.t] = reward
         self.t += 1
         self.env_steps += self.B
         self.global_env_steps += self.B
@@ -178,7 +150,15 @@ class ActorWorker:
         adj_full = np.zeros((self.B, self.N, self.M), dtype=bool)
         logp_full = np.zeros((self.B, self.M), dtype=np.float32)
         adj_full[done], logp_full[done] = fin.adjacency.numpy(), fin.logp.numpy()
-        self._record_obs(done, obs, state, avail, self.alive, adj_full, logp_full)
+        self._record_obs(
+            done,
+            obs=obs,
+            state=state,
+            avail=avail,
+            alive=self.alive,
+            adjacency=adj_full,
+            graph_logp=logp_full,
+        )
         episodes = [self._finish(int(i), bool(term[i])) for i in done]
         mask = np.zeros(self.B, dtype=bool)
         mask[done] = True
@@ -193,20 +173,13 @@ class ActorWorker:
 
     def _finish(self, i: int, terminated: bool) -> EpisodeRecord:
         T = int(self.t[i])
-        rewards = self.b_rewards[i, :T].copy()
+        arrays = {f.name: self.buf[f.name][i, : self.spec.shape(f, T)[0]].copy() for f in ARRAYS}
         self.seq += 1
         self.episodes += 1
         return EpisodeRecord(
-            obs=self.b_obs[i, : T + 1].copy(),
-            state=self.b_state[i, : T + 1].copy(),
-            avail=self.b_avail[i, : T + 1].copy(),
-            alive=self.b_alive[i, : T + 1].copy(),
-            actions=self.b_actions[i, :T].copy(),
-            rewards=rewards,
-            adjacency=self.b_adj[i, : T + 1].copy(),
-            graph_logp=self.b_logp[i, : T + 1].copy(),
+            **arrays,
             terminated=terminated,
-            episode_return=float(rewards.sum()),
+            episode_return=float(arrays["rewards"].sum()),
             env_steps=T,
             weights_version=self.weights_version,
             actor_id=self.actor_id,

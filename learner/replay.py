@@ -1,10 +1,12 @@
 """Episodic replay buffers: the Q replay (thousands of episodes) and the graph buffer
 (the last few episodes, on-policy, with the graph log-probabilities).
 
-Storage is preallocated and compact so a full buffer's memory is known up front:
+Storage is the episode schema's arrays (``protocol.schema``) with a leading slot axis, the
+same names, preallocated and compact so a full buffer's memory is known up front:
 observations keep the env's dtype (uint8 for HO-PP's binary windows), masks are uint8,
-adjacency matrices are bit-packed (N*M bits per step). Shapes: C capacity, L episode limit,
-N agents, O obs dim, S state dim, A actions, M factors.
+actions uint8 where A < 256, adjacency bit-packed (N*M bits per step), graph_logp only where
+kept. Shapes: C capacity, L episode limit, N agents, O obs dim, S state dim, A actions,
+M factors.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 import torch
 
 from ddfg.spec import EnvSpec
+from protocol.schema import ARRAYS, EpisodeSpec
 
 
 class EpisodeReplay:
@@ -45,18 +48,21 @@ class EpisodeReplay:
         self.store_logp, self.reward_normalisation = store_logp, reward_normalisation or None
         self.time_limit_terminal = time_limit_terminal
         self.adj_bytes = (N * n_factors + 7) // 8
-        act_dtype = np.uint8 if spec.n_actions < 256 else np.int16
-        self.obs = np.zeros((C, L + 1, N, spec.obs_dim), dtype=spec.obs_dtype)
-        self.state = np.zeros((C, L + 1, spec.state_dim), dtype=spec.state_dtype)
-        self.avail = np.zeros((C, L + 1, N, spec.n_actions), dtype=np.uint8)
-        self.alive = np.zeros((C, L + 1, N), dtype=np.uint8)
-        self.actions = np.zeros((C, L, N), dtype=act_dtype)
-        self.rewards = np.zeros((C, L), dtype=np.float32)
-        self.adj = np.zeros((C, L + 1, self.adj_bytes), dtype=np.uint8)
-        self.logp = np.zeros((C, L + 1, n_factors) if store_logp else (0,), dtype=np.float32)
+        episode = EpisodeSpec.of(spec, n_factors)
+        self.data: dict[str, np.ndarray] = {}  # field name -> [C, ...]
+        for f in ARRAYS:
+            shape, dtype = episode.shape(f, L), episode.dtype(f)
+            if f.name == "actions" and spec.n_actions < 256:
+                dtype = "uint8"
+            elif f.name == "adjacency":
+                shape, dtype = (L + 1, self.adj_bytes), "uint8"  # np.packbits per step
+            elif f.name == "graph_logp" and not store_logp:
+                shape = (0,)
+            self.data[f.name] = np.zeros((C, *shape) if shape != (0,) else (0,), dtype=dtype)
+        # per slot: env_steps (T), terminated, weights_version
         self.lengths = np.zeros(C, dtype=np.int32)
         self.terminated = np.zeros(C, dtype=bool)
-        self.version = np.zeros(C, dtype=np.int64)
+        self.weights_version = np.zeros(C, dtype=np.int64)
         self.size, self.pos, self.inserted = 0, 0, 0
         # running reward moments (for normalisation by the std: a scale keeps the optimum)
         self.r_count, self.r_mean, self.r_m2 = 0, 0.0, 0.0
@@ -69,38 +75,23 @@ class EpisodeReplay:
         return self.size
 
     def nbytes(self) -> int:
-        return sum(
-            a.nbytes
-            for a in (
-                self.obs,
-                self.state,
-                self.avail,
-                self.alive,
-                self.actions,
-                self.rewards,
-                self.adj,
-                self.logp,
-            )
-        )
+        return sum(a.nbytes for a in self.data.values())
 
     def insert(self, ep) -> int:
         """Store one episode (attributes as ``protocol.messages.Episode``); returns its slot."""
         T = int(ep.actions.shape[0])
         if not 1 <= T <= self.spec.episode_limit:
             raise ValueError(f"episode length {T} outside 1..{self.spec.episode_limit}")
-        i = self.pos
-        self.obs[i, : T + 1] = ep.obs
-        self.state[i, : T + 1] = ep.state
-        self.avail[i, : T + 1] = ep.avail
-        self.alive[i, : T + 1] = ep.alive
-        self.actions[i, :T] = ep.actions
-        self.rewards[i, :T] = ep.rewards
-        adj = np.asarray(ep.adjacency, dtype=bool).reshape(T + 1, -1)
-        self.adj[i, : T + 1] = np.packbits(adj, axis=-1)
-        if self.store_logp:
-            self.logp[i, : T + 1] = ep.graph_logp
+        i, d = self.pos, self.data
+        for f in ARRAYS:
+            value = getattr(ep, f.name)
+            if f.name == "adjacency":
+                value = np.packbits(np.asarray(value, dtype=bool).reshape(T + 1, -1), axis=-1)
+            elif f.name == "graph_logp" and not self.store_logp:
+                continue
+            d[f.name][i, : len(value)] = value
         self.lengths[i], self.terminated[i] = T, bool(ep.terminated)
-        self.version[i] = int(getattr(ep, "weights_version", 0))
+        self.weights_version[i] = int(getattr(ep, "weights_version", 0))
         r64 = np.asarray(ep.rewards, dtype=np.float64)
         self._update_moments(r64)
         self.r_sum[i], self.r_sq[i] = r64.sum(), (r64 * r64).sum()
@@ -135,7 +126,7 @@ class EpisodeReplay:
         return mean, (std if std > 1e-6 else 1.0)
 
     def _rewards(self, idx: np.ndarray, T: int) -> np.ndarray:
-        r = self.rewards[idx, :T]
+        r = self.data["rewards"][idx, :T]
         if self.reward_normalisation == "standardise":
             mean, std = self.stored_moments()
             return ((r - np.float32(mean)) / np.float32(std)).astype(np.float32)
@@ -164,7 +155,8 @@ class EpisodeReplay:
         steps = np.arange(T)
         mask = steps[None, :] < lens[:, None]
         last = steps[None, :] == (lens[:, None] - 1)
-        avail = self.avail[idx, : T + 1].astype(bool)
+        d = self.data
+        avail = d["avail"][idx, : T + 1].astype(bool)
         # padding steps (after the final observation) get every action available, so
         # max-plus sees a well-formed graph; their results are masked out of every loss.
         pad = np.arange(T + 1)[None, :] > lens[:, None]
@@ -172,13 +164,13 @@ class EpisodeReplay:
         term = self.terminated[idx]
         if self.time_limit_terminal:
             term = term | (lens >= self.spec.episode_limit)
-        bits = np.unpackbits(self.adj[idx, : T + 1], axis=-1, count=N * M)
+        bits = np.unpackbits(d["adjacency"][idx, : T + 1], axis=-1, count=N * M)
         out = {
-            "obs": torch.from_numpy(self.obs[idx, : T + 1]),
-            "state": torch.from_numpy(self.state[idx, : T + 1]),
+            "obs": torch.from_numpy(d["obs"][idx, : T + 1]),
+            "state": torch.from_numpy(d["state"][idx, : T + 1]),
             "avail": torch.from_numpy(avail),
-            "alive": torch.from_numpy(self.alive[idx, : T + 1].astype(bool)),
-            "actions": torch.from_numpy(self.actions[idx, :T].astype(np.int64)),
+            "alive": torch.from_numpy(d["alive"][idx, : T + 1].astype(bool)),
+            "actions": torch.from_numpy(d["actions"][idx, :T].astype(np.int64)),
             # padding steps are masked out of every loss: their (shifted) values do not count
             "rewards": torch.from_numpy(self._rewards(idx, T)),
             "terminated": torch.from_numpy(last & term[:, None]),
@@ -187,34 +179,26 @@ class EpisodeReplay:
             "lengths": torch.from_numpy(lens.astype(np.int64)),
         }
         if self.store_logp:
-            out["graph_logp"] = torch.from_numpy(self.logp[idx, : T + 1])
+            out["graph_logp"] = torch.from_numpy(d["graph_logp"][idx, : T + 1])
         return out
 
     # --- checkpointing (plain tensors and numbers only: loads with weights_only=True) ---
 
-    _ARRAYS = (
-        "obs",
-        "state",
-        "avail",
-        "alive",
-        "actions",
-        "rewards",
-        "adj",
-        "logp",
-        "lengths",
-        "terminated",
-        "version",
-        "r_sum",
-        "r_sq",
-    )
+    _PER_SLOT = ("lengths", "terminated", "weights_version", "r_sum", "r_sq")
+    # checkpoints from before the replay took the schema's names
+    _OLD_NAMES = {"adj": "adjacency", "logp": "graph_logp", "version": "weights_version"}
+
+    def _stored(self) -> dict[str, np.ndarray]:
+        """name -> [C, ...] of everything a checkpoint keeps (graph_logp where kept)."""
+        out = {k: v for k, v in self.data.items() if v.ndim > 1}
+        out.update((k, getattr(self, k)) for k in self._PER_SLOT)
+        return out
 
     def state_dict(self) -> dict:
         n = self.size
         order = (self.pos - n + np.arange(n)) % self.capacity  # oldest first
         out = {
-            k: torch.from_numpy(np.ascontiguousarray(getattr(self, k)[order]))
-            for k in self._ARRAYS
-            if getattr(self, k).ndim > 1 or k != "logp"
+            k: torch.from_numpy(np.ascontiguousarray(v[order])) for k, v in self._stored().items()
         }
         out.update(
             size=n, inserted=self.inserted, r_count=self.r_count, r_mean=self.r_mean, r_m2=self.r_m2
@@ -223,14 +207,16 @@ class EpisodeReplay:
 
     def load_state_dict(self, s: dict) -> None:
         n = min(int(s["size"]), self.capacity)
-        for k in self._ARRAYS:
+        s = {self._OLD_NAMES.get(k, k): v for k, v in s.items()}
+        for k, dst in self._stored().items():
             if k in s:
                 src = s[k].numpy()
-                getattr(self, k)[:n] = src[len(src) - n :]
+                dst[:n] = src[len(src) - n :]
         self.size, self.pos = n, n % self.capacity
         if "r_sum" not in s:  # a checkpoint from before the per-slot sums
-            valid = np.arange(self.rewards.shape[1])[None, :] < self.lengths[:n, None]
-            r = np.where(valid, self.rewards[:n].astype(np.float64), 0.0)
+            rewards = self.data["rewards"]
+            valid = np.arange(rewards.shape[1])[None, :] < self.lengths[:n, None]
+            r = np.where(valid, rewards[:n].astype(np.float64), 0.0)
             self.r_sum[:n], self.r_sq[:n] = r.sum(1), (r * r).sum(1)
         self.inserted = int(s["inserted"])
         self.r_count = int(s["r_count"])

@@ -1,10 +1,11 @@
-"""The wire protocol: messages, codec, key expressions, validation, transports.
+"""The wire protocol: the episode schema, messages, codec, key expressions, validation,
+transports.
 
 The only package that knows msgpack (``codec``) and Zenoh (``transport``, imported lazily:
 ``import protocol`` never loads Zenoh).
 """
 
-from protocol import keys
+from protocol import keys, schema
 from protocol.codec import DEFAULT_MAX_BYTES, decode, encode
 from protocol.errors import REASONS, ProtocolError
 from protocol.messages import (
@@ -53,6 +54,7 @@ __all__ = [
     "decode",
     "encode",
     "keys",
+    "schema",
     "make_transport",
     "make_weights",
     "validate_episode",

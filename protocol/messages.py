@@ -20,6 +20,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from protocol.schema import ARRAY_NAMES, EPISODE_FIELDS, describe, python_type
+
 SCHEMA_VERSION = 1
 
 # dtype names allowed on the wire (data always little-endian)
@@ -68,58 +70,28 @@ class Message:
     __hash__ = None  # mutable, holds arrays
 
 
-@dataclass(kw_only=True, eq=False)
-class Episode(Message):
-    """One finished episode of T >= 1 steps from one env of one actor.
+def _episode_from_record(cls, rec: Any, *, run: str, sender: str) -> Episode:
+    """From any object with the episode fields (``protocol.schema.EpisodeRecord``)."""
+    return cls(run=run, sender=sender, **{f.name: getattr(rec, f.name) for f in EPISODE_FIELDS})
 
-    ``seq`` increases per (actor_id, incarnation); ``terminated`` is True when the episode
-    ended by termination (not by the time limit). Arrays:
-    obs [T+1, N, O] (uint8 or float32, per the env spec), state [T+1, S] (same choice),
-    avail uint8 [T+1, N, A] (1 = available), alive uint8 [T+1, N], actions int16 [T, N],
-    rewards float32 [T], adjacency bool [T+1, N, M] (column j: the agents of factor j),
-    graph_logp float32 [T+1, M] (log-probability of each sampled column).
-    """
 
-    KIND: ClassVar[str] = "episode"
-
-    actor_id: int = _f("int")
-    incarnation: int = _f("int")
-    seq: int = _f("int")
-    weights_version: int = _f("int")
-    seed: int = _f("int")
-    env_steps: int = _f("int")  # = T
-    obs: np.ndarray = _f("array")
-    state: np.ndarray = _f("array")
-    avail: np.ndarray = _f("array")
-    alive: np.ndarray = _f("array")
-    actions: np.ndarray = _f("array")
-    rewards: np.ndarray = _f("array")
-    adjacency: np.ndarray = _f("array")
-    graph_logp: np.ndarray = _f("array")
-    terminated: bool = _f("bool")
-    episode_return: float = _f("float")
-
-    ARRAYS: ClassVar[tuple[str, ...]] = (
-        "obs",
-        "state",
-        "avail",
-        "alive",
-        "actions",
-        "rewards",
-        "adjacency",
-        "graph_logp",
-    )
-
-    @property
-    def T(self) -> int:
-        return self.env_steps
-
-    @classmethod
-    def from_record(cls, rec: Any, *, run: str, sender: str) -> Episode:
-        """From any object with the Episode attributes (``ddfg.rollout.EpisodeRecord``)."""
-        skip = ("run", "sender", "schema")
-        names = [f.name for f in dataclasses.fields(cls) if f.name not in skip]
-        return cls(run=run, sender=sender, **{n: getattr(rec, n) for n in names})
+# One finished episode of T >= 1 steps from one env of one actor: the header plus the
+# fields of ``protocol.schema.EPISODE_FIELDS``, in their order (the wire's too).
+Episode = dataclasses.make_dataclass(
+    "Episode",
+    [(f.name, python_type(f), _f(f.wire)) for f in EPISODE_FIELDS],
+    bases=(Message,),
+    kw_only=True,
+    eq=False,
+    namespace={
+        "__module__": __name__,
+        "__doc__": "One finished episode of T >= 1 steps from one env of one actor.\n" + describe(),
+        "KIND": "episode",
+        "ARRAYS": ARRAY_NAMES,
+        "T": property(lambda self: self.env_steps),
+        "from_record": classmethod(_episode_from_record),
+    },
+)
 
 
 @dataclass(kw_only=True, eq=False)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,66 +29,9 @@ from protocol.errors import (
     ProtocolError,
 )
 from protocol.messages import SCHEMA_VERSION, Episode, Message, Weights, weights_hash
+from protocol.schema import ARRAYS, EPISODE_FIELDS, OBS_DTYPES, EpisodeSpec
 
-OBS_DTYPES = ("uint8", "float32")
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """What an episode must look like: N agents, A actions, O obs dim, S state dim,
-    M factors, obs/state dtype ("uint8" or "float32"), at most ``max_steps`` steps."""
-
-    n_agents: int
-    n_actions: int
-    obs_dim: int
-    state_dim: int
-    n_factors: int
-    obs_dtype: str
-    state_dtype: str
-    max_steps: int
-
-    def __post_init__(self) -> None:
-        for name in ("obs_dtype", "state_dtype"):
-            dt = np.dtype(getattr(self, name)).name
-            if dt not in OBS_DTYPES:
-                raise ValueError(f"{name} must be one of {OBS_DTYPES}, not {dt}")
-            object.__setattr__(self, name, dt)
-        for name in ("n_agents", "n_actions", "obs_dim", "state_dim", "max_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1")
-        if self.n_factors < 0:
-            raise ValueError("n_factors must be >= 0")
-        if self.n_actions > np.iinfo(np.int16).max:
-            raise ValueError("n_actions must fit int16")
-
-    @classmethod
-    def of(cls, env_spec: Any, n_factors: int) -> EpisodeSpec:
-        """From an env spec object (``ddfg.spec.EnvSpec``: ``episode_limit`` = max_steps)."""
-        max_steps = getattr(env_spec, "max_steps", None) or env_spec.episode_limit
-        return cls(
-            int(env_spec.n_agents),
-            int(env_spec.n_actions),
-            int(env_spec.obs_dim),
-            int(env_spec.state_dim),
-            int(n_factors),
-            env_spec.obs_dtype,
-            env_spec.state_dtype,
-            int(max_steps),
-        )
-
-    def shapes(self, T: int) -> dict[str, tuple[tuple[int, ...], str]]:
-        """array name -> (shape, dtype name) of a T-step episode."""
-        N, A, M = self.n_agents, self.n_actions, self.n_factors
-        return {
-            "obs": ((T + 1, N, self.obs_dim), self.obs_dtype),
-            "state": ((T + 1, self.state_dim), self.state_dtype),
-            "avail": ((T + 1, N, A), "uint8"),
-            "alive": ((T + 1, N), "uint8"),
-            "actions": ((T, N), "int16"),
-            "rewards": ((T,), "float32"),
-            "adjacency": ((T + 1, N, M), "bool"),
-            "graph_logp": ((T + 1, M), "float32"),
-        }
+__all__ = ["OBS_DTYPES", "EpisodeSpec", "SequenceTracker", "validate_episode", "validate_weights"]
 
 
 def _check_header(msg: Message, cls: type, run_id: str | None) -> None:
@@ -115,7 +57,7 @@ def validate_episode(ep: Episode, spec: EpisodeSpec, run_id: str | None) -> None
     ``run_id=None`` skips the run check (a caller that already checked it in ``decode``).
     """
     _check_header(ep, Episode, run_id)
-    for name in ("actor_id", "incarnation", "seq", "weights_version", "seed", "env_steps"):
+    for name in (f.name for f in EPISODE_FIELDS if f.wire == "int"):
         v = getattr(ep, name)
         if not _is_int(v):
             raise ProtocolError(BAD_TYPE, f"{name} is {type(v).__name__}")
@@ -140,13 +82,12 @@ def validate_episode(ep: Episode, spec: EpisodeSpec, run_id: str | None) -> None
         raise ProtocolError(BAD_TYPE, "episode_return is not a number")
     if not math.isfinite(ep.episode_return):
         raise ProtocolError(NON_FINITE, "episode_return")
-    for name in ("obs", "state", "rewards", "graph_logp"):
-        a = getattr(ep, name)
+    for f in ARRAYS:
+        a = getattr(ep, f.name)
         if a.dtype.kind == "f" and not np.isfinite(a).all():
-            raise ProtocolError(NON_FINITE, name)
-    for name in ("avail", "alive"):
-        if getattr(ep, name).max(initial=0) > 1:
-            raise ProtocolError(SPEC, f"{name} holds values other than 0/1")
+            raise ProtocolError(NON_FINITE, f.name)
+        if f.binary and a.max(initial=0) > 1:
+            raise ProtocolError(SPEC, f"{f.name} holds values other than 0/1")
     acts = ep.actions
     if acts.min(initial=0) < 0 or acts.max(initial=0) >= spec.n_actions:
         raise ProtocolError(SPEC, f"actions outside [0, {spec.n_actions})")

@@ -11,7 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 # package -> the packages of ours it may import (besides itself)
 ALLOWED = {
-    "ddfg": set(),
+    "ddfg": {"protocol"},  # the episode schema (protocol.schema): the ground floor
     "protocol": set(),
     "actors": {"ddfg", "protocol"},
     "learner": {"ddfg", "protocol"},

@@ -16,6 +16,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from bench.common import print_report  # noqa: E402
 from ddfg.envs import BatchHOPredatorPrey, HOPredatorPrey  # noqa: E402
 
 BATCH_SIZES = (16, 64, 256)
@@ -110,10 +111,7 @@ def run(report) -> None:
 
 
 def main() -> None:
-    def report(name, value, unit, note=""):
-        print(f"{name:32s} {value:14,.1f} {unit:12s} {note}")
-
-    run(report)
+    run(print_report())
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from bench.bench_env import random_actions, timed_steps_per_s
-from bench.common import LEARNED
+from bench.common import LEARNED, print_report
 
 N_ENVS = 8
 SECONDS = 3.0  # per env
@@ -109,10 +109,7 @@ def run(report) -> None:
 
 
 def main() -> None:
-    def report(name, value, unit, note=""):
-        print(f"{name:32s} {value:14,.1f} {unit:12s} {note}")
-
-    run(report)
+    run(print_report())
 
 
 if __name__ == "__main__":

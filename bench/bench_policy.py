@@ -25,6 +25,9 @@ from bench.common import (
     default_setup,
     make_worker,
     med,
+    print_report,
+    report_stages,
+    report_top_ops,
     shape_note,
     spread,
     time_ms,
@@ -107,17 +110,8 @@ def _profile_act(act, report) -> None:
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(PROFILE_CALLS):
             act()
-    events = [e for e in prof.key_averages() if e.self_cpu_time_total > 0]
-    total = sum(e.self_cpu_time_total for e in events)
-    events.sort(key=lambda e: e.self_cpu_time_total, reverse=True)
-    for e in events[:PROFILE_TOP]:
-        report(
-            f"policy/profile/{e.key}",
-            e.self_cpu_time_total / 1e3 / PROFILE_CALLS,
-            "ms/call",
-            f"self CPU, {100 * e.self_cpu_time_total / total:.0f}% of torch ops; "
-            f"{e.count / PROFILE_CALLS:.0f} calls/act",
-        )
+    events = prof.key_averages()
+    total = report_top_ops(report, "policy/profile", events, PROFILE_CALLS, PROFILE_TOP, "act")
     report(
         "policy/profile/torch_ops_total",
         total / 1e3 / PROFILE_CALLS,
@@ -175,13 +169,11 @@ def _run(report) -> None:
         "ms",
         f"act at epsilon={eps} (adds epsilon_greedy); {spread(times)}",
     )
-    for name, what in STAGES:
-        report(f"policy/stage/{name}_ms", med([r[name] for r in runs]), "ms", what)
-    totals = [sum(r.values()) for r in runs]
-    report(
-        "policy/stage/total_ms",
-        med(totals),
-        "ms",
+    report_stages(
+        report,
+        "policy",
+        STAGES,
+        runs,
         f"act re-traced stage by stage, alternating with the act calls (median of "
         f"{len(runs)}; stage medians sum to "
         f"{sum(med([r[n] for r in runs]) for n, _ in STAGES):.2f} ms)",
@@ -226,10 +218,7 @@ def _run(report) -> None:
 
 
 def main() -> None:
-    def report(name, value, unit, note=""):
-        print(f"{name:44s} {value:12.3f} {unit:12s} {note}")
-
-    run(report)
+    run(print_report(44, "12.3f"))
 
 
 if __name__ == "__main__":

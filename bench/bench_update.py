@@ -25,6 +25,8 @@ from bench.common import (
     budget,
     med,
     relay,
+    report_stages,
+    report_top_ops,
     run_child,
     spread,
 )
@@ -192,20 +194,9 @@ def _profile(algo, batch, report, prefix: str) -> None:
         for _ in range(PROFILE_UPDATES):
             algo.update(batch)
     events = list(prof.key_averages())
-    self_total = sum(e.self_cpu_time_total for e in events)
-    ops = sorted(
-        (e for e in events if e.self_cpu_time_total > 0),
-        key=lambda e: e.self_cpu_time_total,
-        reverse=True,
+    self_total = report_top_ops(
+        report, f"{prefix}/profile/op", events, PROFILE_UPDATES, PROFILE_TOP_OPS, "update"
     )
-    for e in ops[:PROFILE_TOP_OPS]:
-        report(
-            f"{prefix}/profile/op/{e.key}",
-            e.self_cpu_time_total / 1e3 / PROFILE_UPDATES,
-            "ms/update",
-            f"self CPU, {100 * e.self_cpu_time_total / self_total:.0f}% of "
-            f"torch ops; {e.count / PROFILE_UPDATES:.0f} calls/update",
-        )
     tag = "autograd::engine::evaluate_function: "
     nodes = sorted(
         (e for e in events if e.key.startswith(tag)), key=lambda e: e.cpu_time_total, reverse=True
@@ -303,13 +294,11 @@ def child(threads: int, out: str, *, setup_figures: bool, profile: bool) -> None
             "ms",
             f"the reps during which other processes used < {QUIET_CORES} cores; {spread(quiet, 0)}",
         )
-    for name, what in UPDATE_STAGES:
-        report(f"{p}/stage/{name}_ms", med([s[name] for s in staged]), "ms", what)
-    totals = [sum(s.values()) for s in staged]
-    report(
-        f"{p}/stage/total_ms",
-        med(totals),
-        "ms",
+    report_stages(
+        report,
+        p,
+        UPDATE_STAGES,
+        staged,
         f"update re-traced stage by stage, alternating with update (median of {len(staged)})",
     )
 

@@ -226,3 +226,42 @@ def relay(records: list[dict], report) -> None:
     """Pass a child's records on to ``report``."""
     for r in records:
         report(r["name"], r["value"], r["unit"], r.get("note", ""))
+
+
+def print_report(width: int = 32, number: str = "14,.1f"):
+    """A ``report(name, value, unit, note)`` that prints one aligned line per figure (what
+    a bench module's ``main`` hands its ``run`` when started on its own)."""
+
+    def report(name, value, unit, note=""):
+        print(f"{name:{width}s} {value:{number}} {unit:12s} {note}")
+
+    return report
+
+
+def report_stages(report, prefix: str, stages, runs: list[dict], note: str) -> None:
+    """Median of each stage (``stages``: (name, what) pairs; ``runs``: name -> ms per run)
+    and of their per-run total, as ``{prefix}/stage/<name>_ms``."""
+    for name, what in stages:
+        report(f"{prefix}/stage/{name}_ms", med([r[name] for r in runs]), "ms", what)
+    report(f"{prefix}/stage/total_ms", med([sum(r.values()) for r in runs]), "ms", note)
+
+
+def report_top_ops(report, name: str, events, calls: int, top: int, per: str) -> float:
+    """The ``top`` torch ops by self CPU time of a profile (``events``: key_averages over
+    ``calls`` calls), as ``{name}/{op}`` in ms per call (``per``: "act", "update"); returns
+    the self CPU total of all ops in microseconds."""
+    ops = sorted(
+        (e for e in events if e.self_cpu_time_total > 0),
+        key=lambda e: e.self_cpu_time_total,
+        reverse=True,
+    )
+    total = sum(e.self_cpu_time_total for e in ops)
+    for e in ops[:top]:
+        report(
+            f"{name}/{e.key}",
+            e.self_cpu_time_total / 1e3 / calls,
+            f"ms/{'call' if per == 'act' else per}",
+            f"self CPU, {100 * e.self_cpu_time_total / total:.0f}% of torch ops; "
+            f"{e.count / calls:.0f} calls/{per}",
+        )
+    return total

@@ -266,16 +266,19 @@ def _value64(unary: Tensor, lins: list[tuple[Tensor, Tensor]], actions: Tensor) 
     return value
 
 
+def _unary_and_avail(graph: FactorGraph) -> tuple[Tensor, Tensor]:
+    """The utilities as float32 [B, N, A] (detached) and the mask (all True if none)."""
+    unary = graph.unary.detach().float()
+    if graph.avail is not None:
+        return unary, graph.avail
+    return unary, torch.ones(unary.shape, dtype=torch.bool, device=unary.device)
+
+
 def _max_plus_torch(
     graph: FactorGraph, iterations: int, damping: float, normalize: bool, anytime: bool
 ) -> Tensor:
-    unary = graph.unary.detach().float()
+    unary, avail = _unary_and_avail(graph)
     B, N, A = unary.shape
-    avail = (
-        graph.avail
-        if graph.avail is not None
-        else torch.ones(B, N, A, dtype=torch.bool, device=unary.device)
-    )
     orders = graph.orders
     tabs = [
         graph.tables[d].detach().float().reshape(B, graph.agents[d].shape[1], -1) for d in orders
@@ -402,13 +405,8 @@ def max_plus_paper_code(graph: FactorGraph, iterations: int = 4) -> tuple[Tensor
     """
     if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
         raise ValueError(f"iterations: expected an int >= 1, got {iterations!r}")
-    unary = graph.unary.detach().float()
+    unary, avail = _unary_and_avail(graph)
     B, N, A = unary.shape
-    avail = (
-        graph.avail
-        if graph.avail is not None
-        else torch.ones(B, N, A, dtype=torch.bool, device=unary.device)
-    )
     utility = torch.where(avail, unary, NEG)
     orders = graph.orders
     if not orders:

@@ -143,8 +143,6 @@ class MADDPGSettings(AlgoConfig):
 
 @register("maddpg", settings=MADDPGSettings)
 class MADDPG(Algorithm):
-    uses_graph_buffer = False
-
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         a = cfg.algo

@@ -44,3 +44,45 @@ class BatchEnv(Protocol):
 
 # Optional: ``episode_metrics -> dict[str, ndarray [B]]`` (e.g. SMAX's battle_won), values
 # for the episodes that just ended, averaged into the evaluation's metrics line.
+
+
+def read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (what a batch env hands out of its own buffers)."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+class StepBuffers:
+    """A batch env's outputs, preallocated once and overwritten every step: obs [B, N, O],
+    state [B, S], avail uint8 [B, N, A], alive bool [B, N], reward float32 [B],
+    terminated / truncated bool [B]. ``views``: read-only views of (obs, state, avail,
+    reward, terminated, truncated), what ``step`` returns (``reset``: the first three)."""
+
+    def __init__(self, b: int, n: int, n_actions: int, obs_dim: int, state_dim: int, dtype):
+        self.obs = np.zeros((b, n, obs_dim), dtype)
+        self.state = np.zeros((b, state_dim), dtype)
+        self.avail = np.zeros((b, n, n_actions), np.uint8)
+        self.alive = np.zeros((b, n), np.bool_)
+        self.reward = np.zeros(b, np.float32)
+        self.terminated = np.zeros(b, np.bool_)
+        self.truncated = np.zeros(b, np.bool_)
+        outputs = (self.obs, self.state, self.avail, self.reward, self.terminated, self.truncated)
+        self.views = tuple(read_only(x) for x in outputs)
+
+
+def checked_actions(actions, done: np.ndarray, started: np.ndarray, n_agents: int) -> np.ndarray:
+    """``actions`` as an array, after the checks a step makes before anything moves: shape
+    (B, N) and integers (ValueError), every env reset since its episode ended (done[b] and
+    started[b] bool [B]: RuntimeError naming the first env that is not)."""
+    acts = np.asarray(actions)
+    b = len(done)
+    if acts.shape != (b, n_agents):
+        raise ValueError(f"actions must have shape ({b}, {n_agents}), got {acts.shape}")
+    if not np.issubdtype(acts.dtype, np.integer):
+        raise ValueError(f"actions must be integers, got dtype {acts.dtype}")
+    if done.any():
+        i = int(np.flatnonzero(done)[0])
+        why = "was never reset" if not started[i] else "has finished"
+        raise RuntimeError(f"env {i} {why}; reset it before stepping")
+    return acts

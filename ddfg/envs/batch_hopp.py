@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
+from ddfg.envs.base import StepBuffers, read_only
 from ddfg.envs.hopp import (
     CAPTURE_REWARD,
     N_ACTIONS,
@@ -249,10 +250,9 @@ def _step_kernel(
         _write_outputs(b, grid, apos, radius, catch_nb, mask_occ, obs, state, avail)
 
 
-def _read_only(a: np.ndarray) -> np.ndarray:
-    view = a.view()
-    view.flags.writeable = False
-    return view
+def _copy_of(attr: str, doc: str) -> property:
+    """A read-only property returning a copy of ``self.<attr>``."""
+    return property(lambda self: getattr(self, attr).copy(), doc=f"{doc} (a copy)")
 
 
 class BatchHOPredatorPrey:
@@ -311,66 +311,38 @@ class BatchHOPredatorPrey:
         self._cells = np.zeros((b, n + p), np.int64)
         self._all = np.ones(b, np.bool_)
         # Outputs, and read-only views of them handed to callers.
-        self._obs = np.zeros((b, n, self.obs_dim), np.uint8)
-        self._state = np.zeros((b, self.state_dim), np.uint8)
-        self._avail = np.zeros((b, n, N_ACTIONS), np.uint8)
-        self._reward = np.zeros(b, np.float32)
-        self._terminated = np.zeros(b, np.bool_)
-        self._truncated = np.zeros(b, np.bool_)
-        self._alive = _read_only(np.ones((b, n), np.bool_))
-        self._views = tuple(
-            _read_only(x)
-            for x in (
-                self._obs,
-                self._state,
-                self._avail,
-                self._reward,
-                self._terminated,
-                self._truncated,
-            )
-        )
+        out = StepBuffers(b, n, N_ACTIONS, self.obs_dim, self.state_dim, np.uint8)
+        self._obs, self._state, self._avail = out.obs, out.state, out.avail
+        self._reward, self._terminated, self._truncated = out.reward, out.terminated, out.truncated
+        self._views = out.views
+        out.alive[:] = True
+        self._alive = read_only(out.alive)
 
     @classmethod
     def original(cls, n_envs: int, seeds=None, **overrides) -> BatchHOPredatorPrey:
         """DCG's original predator-prey (see ``HOPredatorPrey.original``)."""
         return cls(n_envs, seeds, **{**ORIGINAL_PP, **overrides})
 
-    # -- views for tests and tools ---------------------------------------------------------
-    @property
-    def agent_positions(self) -> np.ndarray:
-        """int64 [B, N, 2] (a copy)."""
-        return self._apos.copy()
-
-    @property
-    def prey_positions(self) -> np.ndarray:
-        """int64 [B, P, 2] (a copy); captured prey keep their last position."""
-        return self._ppos.copy()
-
-    @property
-    def prey_alive(self) -> np.ndarray:
-        """bool [B, P] (a copy)."""
-        return self._palive.copy()
-
-    @property
-    def steps(self) -> np.ndarray:
-        """int64 [B]: steps taken in each env's current episode (a copy)."""
-        return self._t.copy()
+    # -- views for tests and tools (copies) ------------------------------------------------
+    agent_positions = _copy_of("_apos", "int64 [B, N, 2].")
+    prey_positions = _copy_of("_ppos", "int64 [B, P, 2]; captured prey keep their last position.")
+    prey_alive = _copy_of("_palive", "bool [B, P].")
+    steps = _copy_of("_t", "int64 [B]: steps taken in each env's current episode.")
 
     def alive(self) -> np.ndarray:
         """bool [B, N]; always all True (HO-PP agents never die), for the generic interface."""
         return self._alive
 
     # -- episode control ---------------------------------------------------------------
+    def _world(self) -> tuple[np.ndarray, ...]:
+        """The kernels' state arrays: grid, agent and prey positions, prey alive, t, done."""
+        return self._grid, self._apos, self._ppos, self._palive, self._t, self._done
+
     def _reset_masked(self, mask: np.ndarray):
         _reset_kernel(
             mask,
             self._cells,
-            self._grid,
-            self._apos,
-            self._ppos,
-            self._palive,
-            self._t,
-            self._done,
+            *self._world(),
             self.obs_radius,
             self.catch_neighbourhood,
             self.mask_occupied,
@@ -445,12 +417,7 @@ class BatchHOPredatorPrey:
         _step_kernel(
             acts,
             self._rand,
-            self._grid,
-            self._apos,
-            self._ppos,
-            self._palive,
-            self._t,
-            self._done,
+            *self._world(),
             self.n_catchers,
             self.capture_neighbourhood,
             self.catch_neighbourhood,

@@ -17,8 +17,7 @@ import numpy as np
 
 
 class BatchMatrixGame:
-    obs_dtype = np.float32
-    state_dtype = np.float32
+    obs_dtype = state_dtype = np.float32
 
     def __init__(
         self,

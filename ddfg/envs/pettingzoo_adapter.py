@@ -49,6 +49,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from gymnasium import spaces
 
+from ddfg.envs.base import StepBuffers, checked_actions, read_only
+
 
 class EnvAdapterError(ValueError):
     """The env (or its factory) cannot be presented as a batch env; the message says why."""
@@ -131,12 +133,6 @@ class _AgentLayout:
         if self._plain_box or self.box is not None:
             return np.asarray(obs, dtype=np.float32).reshape(-1)
         return np.asarray(spaces.flatten(self.space, obs), dtype=np.float32).reshape(-1)
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    view = a.view()
-    view.flags.writeable = False
-    return view
 
 
 def _check_parallel(env, where: str) -> None:
@@ -222,30 +218,16 @@ class BatchParallelEnv:
             self._probe_state(probe)
         self.metric_names = tuple(episode_metrics)
 
-        self._obs = np.zeros((b, n, self.obs_dim), np.float32)
-        self._state = np.zeros((b, self.state_dim), np.float32)
-        self._avail = np.zeros((b, n, self.n_actions), np.uint8)
-        self._alive = np.zeros((b, n), np.bool_)
-        self._reward = np.zeros(b, np.float32)
-        self._terminated = np.zeros(b, np.bool_)
-        self._truncated = np.zeros(b, np.bool_)
+        out = StepBuffers(b, n, self.n_actions, self.obs_dim, self.state_dim, np.float32)
+        self._obs, self._state, self._avail, self._alive = out.obs, out.state, out.avail, out.alive
+        self._reward, self._terminated, self._truncated = out.reward, out.terminated, out.truncated
         self._t = np.zeros(b, np.int64)
         self._done = np.ones(b, np.bool_)
         self._started = np.zeros(b, np.bool_)
         self._resets = [0] * b
         self._metrics = {m: np.full(b, np.nan, np.float32) for m in self.metric_names}
-        self._views = tuple(
-            _read_only(x)
-            for x in (
-                self._obs,
-                self._state,
-                self._avail,
-                self._reward,
-                self._terminated,
-                self._truncated,
-            )
-        )
-        self._alive_view = _read_only(self._alive)
+        self._views = out.views
+        self._alive_view = read_only(self._alive)
 
     def _probe_state(self, probe) -> None:
         """Reset env 0 once: do agents appear, and does the env have a global state? It is
@@ -317,16 +299,8 @@ class BatchParallelEnv:
         Actions of dead agents are ignored (0 is their only available action); an action
         that is not available raises ValueError. Stepping a finished env raises RuntimeError.
         """
-        acts = np.asarray(actions)
-        b, n = self.n_envs, self.n_agents
-        if acts.shape != (b, n):
-            raise ValueError(f"actions must have shape ({b}, {n}), got {acts.shape}")
-        if not np.issubdtype(acts.dtype, np.integer):
-            raise ValueError(f"actions must be integers, got dtype {acts.dtype}")
-        if self._done.any():
-            i = int(np.flatnonzero(self._done)[0])
-            why = "was never reset" if not self._started[i] else "has finished"
-            raise RuntimeError(f"env {i} {why}; reset it before stepping")
+        acts = checked_actions(actions, self._done, self._started, self.n_agents)
+        b = self.n_envs
         bad = (acts < 0) | (acts >= self.n_actions)
         if not bad.any():
             taken = np.take_along_axis(self._avail, acts[..., None].astype(np.intp), axis=2)

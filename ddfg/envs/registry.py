@@ -131,25 +131,33 @@ def _pettingzoo(env_cfg, n_envs: int, seed: int):
     return _batch(make, env_cfg, n_envs, seed, env_cfg.factory, adapter)
 
 
+def _zoo(module: str, name: str, env_cfg, n_envs: int, seed: int, defaults: dict, **forced):
+    """A PettingZoo ``parallel_env`` of ``module``: ``defaults`` <- env.kwargs <- ``forced``."""
+    mod = _import(module, name)
+    kwargs, adapter = _split_kwargs(env_cfg)
+    kwargs = {**defaults, **kwargs, **forced}
+    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, name, adapter)
+
+
 def _pursuit(env_cfg, n_envs: int, seed: int):
     """PettingZoo SISL pursuit_v5; every pursuer gets the shared (mean) reward."""
-    mod = _import("pettingzoo.sisl.pursuit.pursuit", "pursuit")  # pursuit_v5, no deprecation
-    kwargs, adapter = _split_kwargs(env_cfg)
-    kwargs = {"n_pursuers": env_cfg.n_agents, "max_cycles": env_cfg.max_steps, **kwargs}
-    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "pursuit", adapter)
+    defaults = {"n_pursuers": env_cfg.n_agents, "max_cycles": env_cfg.max_steps}
+    # the module itself (pursuit_v5 without its deprecation shim)
+    return _zoo("pettingzoo.sisl.pursuit.pursuit", "pursuit", env_cfg, n_envs, seed, defaults)
 
 
 def _mpe_spread(env_cfg, n_envs: int, seed: int):
     """MPE simple_spread (package mpe2), discrete actions, N agents and N landmarks."""
-    mod = _import("mpe2.simple_spread_v3", "mpe_spread")
-    kwargs, adapter = _split_kwargs(env_cfg)
-    kwargs = {
-        "N": env_cfg.n_agents,
-        "max_cycles": env_cfg.max_steps,
-        **kwargs,
-        "continuous_actions": False,
-    }
-    return _batch(lambda: mod.parallel_env(**kwargs), env_cfg, n_envs, seed, "mpe_spread", adapter)
+    defaults = {"N": env_cfg.n_agents, "max_cycles": env_cfg.max_steps}
+    return _zoo(
+        "mpe2.simple_spread_v3",
+        "mpe_spread",
+        env_cfg,
+        n_envs,
+        seed,
+        defaults,
+        continuous_actions=False,
+    )
 
 
 _LBF_DEFAULTS = {

@@ -30,6 +30,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ddfg.envs.base import StepBuffers, checked_actions
+
 # The paper's SMAC maps and what SMAX makes of each (None: cannot be built).
 SMAX_MAPS = {
     "3s5z": "3s5z",
@@ -184,10 +186,8 @@ class BatchSMAX:
         # placeholder states (zeros of the right structure); the first reset replaces them
         shapes = jax.eval_shape(reset_all, self._keys)[1]
         self._states = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
-        self._obs = np.zeros((b, n, self.obs_dim), np.float32)
-        self._state = np.zeros((b, self.state_dim), np.float32)
-        self._avail = np.zeros((b, n, self.n_actions), np.uint8)
-        self._alive = np.zeros((b, n), np.bool_)
+        out = StepBuffers(b, n, self.n_actions, self.obs_dim, self.state_dim, np.float32)
+        self._obs, self._state, self._avail, self._alive = out.obs, out.state, out.avail, out.alive
         self._t = np.zeros(b, np.int64)
         self._done = np.ones(b, np.bool_)
         self._started = np.zeros(b, np.bool_)
@@ -227,17 +227,7 @@ class BatchSMAX:
         """actions int [B, N] -> (obs, state, avail, reward, terminated, truncated)."""
         import jax.numpy as jnp
 
-        acts = np.asarray(actions)
-        if acts.shape != (self.n_envs, self.n_agents):
-            raise ValueError(
-                f"actions must have shape ({self.n_envs}, {self.n_agents}), got {acts.shape}"
-            )
-        if not np.issubdtype(acts.dtype, np.integer):
-            raise ValueError(f"actions must be integers, got dtype {acts.dtype}")
-        if self._done.any():
-            i = int(np.flatnonzero(self._done)[0])
-            why = "was never reset" if not self._started[i] else "has finished"
-            raise RuntimeError(f"env {i} {why}; reset it before stepping")
+        acts = checked_actions(actions, self._done, self._started, self.n_agents)
         ok = (acts >= 0) & (acts < self.n_actions)
         if ok.all():
             ok = np.take_along_axis(self._avail, acts[..., None].astype(np.intp), 2)[..., 0] > 0

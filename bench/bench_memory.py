@@ -82,10 +82,7 @@ def child(out: str) -> None:
         "MB",
         "EpisodeReplay.nbytes(): obs uint8, state uint8, masks, bit-packed adjacency",
     )
-    parts = {
-        k: getattr(replay, k).nbytes / 2**20
-        for k in ("obs", "state", "avail", "alive", "actions", "rewards", "adj")
-    }
+    parts = {k: a.nbytes / 2**20 for k, a in replay.data.items() if a.ndim > 1}
     top = ", ".join(f"{k} {v:.0f}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1]))
     report("memory/replay_obs_mb", parts["obs"], "MB", f"largest arrays (MB): {top}")
     report("memory/rss_peak_mb", hwm, "MB", "VmHWM (peak RSS) of the child")

@@ -108,8 +108,8 @@ def staged_update(algo, batch) -> dict[str, float]:
 
     obs, actions, B, T1, N, G, adj, avail = algo._unpack(batch)
     T = T1 - 1
-    mask, rewards = batch["mask"].float(), batch["rewards"].float()
-    cont = 1.0 - batch["terminated"].float()
+    mask, rewards = batch.mask.float(), batch.rewards.float()
+    cont = 1.0 - batch.terminated.float()
     prev = prev_actions(actions)
     h = net.rnn(obs, prev)
     H = h.shape[-1]
@@ -172,7 +172,7 @@ def graph_prep(algo, batch) -> None:
     a, net = algo.cfg.algo, algo.net
     obs, actions, B, T1, N, G, adj, avail = algo._unpack(batch)
     T, M = T1 - 1, adj.shape[-1]
-    mask = batch["mask"].float()
+    mask = batch.mask.float()
     with torch.no_grad():
         h = net.rnn(obs, prev_actions(actions)).reshape(G, N, -1)
         groups = group(adj, net.max_order)
@@ -257,7 +257,7 @@ def child(threads: int, out: str, *, setup_figures: bool, profile: bool) -> None
         )
 
     batches = [replay.sample(BATCH_EPISODES) for _ in range(4)]
-    T = batches[0]["actions"].shape[1]
+    T = batches[0].actions.shape[1]
     shape = f"{BATCH_EPISODES} episodes x {T} steps, {threads} torch thread(s)"
     t = time.perf_counter()
     algo.update(batches[0])

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ddfg.algos.batch import Batch
 from ddfg.spec import EnvSpec
 from protocol.schema import ARRAYS, EpisodeSpec
 
@@ -132,21 +133,20 @@ class EpisodeReplay:
             return ((r - np.float32(mean)) / np.float32(std)).astype(np.float32)
         return r * np.float32(self.reward_scale())
 
-    def sample(self, n: int) -> dict[str, torch.Tensor]:
+    def sample(self, n: int) -> Batch:
         """n episodes uniformly (with replacement only if fewer are stored)."""
         idx = self.rng.choice(self.size, size=n, replace=self.size < n)
         return self.batch(idx)
 
-    def latest(self, n: int | None = None) -> dict[str, torch.Tensor]:
+    def latest(self, n: int | None = None) -> Batch:
         """The most recent n episodes (all stored when n is None)."""
         n = self.size if n is None else min(n, self.size)
         idx = (self.pos - 1 - np.arange(n)) % self.capacity
         return self.batch(idx[::-1].copy())
 
-    def batch(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
-        """Padded tensors: obs [B,T+1,N,O], state [B,T+1,S], avail/alive Bool, actions Long
-        [B,T,N], rewards [B,T], terminated/mask [B,T], adjacency Bool[B,T+1,N,M],
-        graph_logp [B,T+1,M]; T = longest episode in the batch."""
+    def batch(self, idx: np.ndarray) -> Batch:
+        """The episodes ``idx`` as a ``Batch``, padded to the longest (graph_logp where
+        kept)."""
         if len(idx) == 0:
             raise ValueError("empty batch: the buffer holds no episodes yet")
         N, M = self.spec.n_agents, self.n_factors
@@ -165,22 +165,21 @@ class EpisodeReplay:
         if self.time_limit_terminal:
             term = term | (lens >= self.spec.episode_limit)
         bits = np.unpackbits(d["adjacency"][idx, : T + 1], axis=-1, count=N * M)
-        out = {
-            "obs": torch.from_numpy(d["obs"][idx, : T + 1]),
-            "state": torch.from_numpy(d["state"][idx, : T + 1]),
-            "avail": torch.from_numpy(avail),
-            "alive": torch.from_numpy(d["alive"][idx, : T + 1].astype(bool)),
-            "actions": torch.from_numpy(d["actions"][idx, :T].astype(np.int64)),
+        logp = torch.from_numpy(d["graph_logp"][idx, : T + 1]) if self.store_logp else None
+        return Batch(
+            obs=torch.from_numpy(d["obs"][idx, : T + 1]),
+            state=torch.from_numpy(d["state"][idx, : T + 1]),
+            avail=torch.from_numpy(avail),
+            alive=torch.from_numpy(d["alive"][idx, : T + 1].astype(bool)),
+            actions=torch.from_numpy(d["actions"][idx, :T].astype(np.int64)),
             # padding steps are masked out of every loss: their (shifted) values do not count
-            "rewards": torch.from_numpy(self._rewards(idx, T)),
-            "terminated": torch.from_numpy(last & term[:, None]),
-            "mask": torch.from_numpy(mask),
-            "adjacency": torch.from_numpy(bits.reshape(len(idx), T + 1, N, M).astype(bool)),
-            "lengths": torch.from_numpy(lens.astype(np.int64)),
-        }
-        if self.store_logp:
-            out["graph_logp"] = torch.from_numpy(d["graph_logp"][idx, : T + 1])
-        return out
+            rewards=torch.from_numpy(self._rewards(idx, T)),
+            terminated=torch.from_numpy(last & term[:, None]),
+            mask=torch.from_numpy(mask),
+            adjacency=torch.from_numpy(bits.reshape(len(idx), T + 1, N, M).astype(bool)),
+            lengths=torch.from_numpy(lens.astype(np.int64)),
+            graph_logp=logp,
+        )
 
     # --- checkpointing (plain tensors and numbers only: loads with weights_only=True) ---
 

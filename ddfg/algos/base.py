@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ddfg.algos.batch import Batch
+
 
 @dataclass
 class ActOut:
@@ -156,14 +158,14 @@ class Algorithm:
         """The tensors actors need (``acting_net``'s state dict)."""
         return self.acting_net.weights()
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One gradient step on a batch of episodes from the Q replay."""
         raise NotImplementedError
 
     def set_env_steps(self, env_steps: int) -> None:
         """The learner's env-step count before each round, for schedules (default: none)."""
 
-    def graph_update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def graph_update(self, batch: Batch) -> dict[str, float]:
         """Train the graph policy on the on-policy graph buffer (if the family has one)."""
         return {}
 
@@ -175,7 +177,7 @@ class Algorithm:
         """Whether the graph policy trains at this env-step count (with a graph buffer)."""
         return True
 
-    def graph_job(self, batch: dict[str, Tensor]) -> Callable[[], dict[str, float]]:
+    def graph_job(self, batch: Batch) -> Callable[[], dict[str, float]]:
         """The graph-policy update of one round as a job (default: ``graph_update`` on the
         live networks, which the learner then runs after the round's Q steps)."""
         return lambda: self.graph_update(batch)

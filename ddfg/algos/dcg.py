@@ -10,7 +10,7 @@ tables and max-plus, so the two agree on the same parameters.
 
 The base classes: ``PairwisePolicy`` holds the RNN and the order-1/order-2 heads; a family
 picks the graph of each step (``choose_graph``; it goes out as ``ActOut.adjacency`` and
-comes back from replay as ``batch["adjacency"]``) and the joint-action solver (``greedy``).
+comes back from replay as ``batch.adjacency``) and the joint-action solver (``greedy``).
 ``PairwiseCG`` trains it DQN-style: Q at the taken actions on the stored graph, double Q
 with the online solver on the *stored* next-step graph scored by the target net.
 """
@@ -24,6 +24,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.batch import Batch
 from ddfg.algos.ops import greedy_where_bootstrapped, masked_mean, prev_actions
 from ddfg.algos.settings import MaxPlusSettings
 from ddfg.coordination import full_pairwise, pair_index
@@ -108,17 +109,17 @@ class PairwiseCG(Algorithm):
         (weight, loss); {} by default."""
         return {}
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One Q step. batch: obs [B,T+1,N,O], avail [B,T+1,N,A], actions [B,T,N], rewards
         [B,T], terminated [B,T], mask [B,T], adjacency [B,T+1,N,M] (the graphs acted on)."""
         a = self.cfg.algo
-        obs, actions = batch["obs"], batch["actions"].long()
+        obs, actions = batch.obs, batch.actions.long()
         B, T1, N = obs.shape[:3]
         G, T = B * T1, T1 - 1
-        adj = batch["adjacency"].reshape(G, N, -1)
-        avail = batch["avail"].reshape(G, N, -1).bool()
-        mask, rewards = batch["mask"].float(), batch["rewards"].float()
-        cont = 1.0 - batch["terminated"].float()
+        adj = batch.adjacency.reshape(G, N, -1)
+        avail = batch.avail.reshape(G, N, -1).bool()
+        mask, rewards = batch.mask.float(), batch.rewards.float()
+        cont = 1.0 - batch.terminated.float()
         prev = prev_actions(actions)
         h = self.net.rnn(obs, prev)
         H = h.shape[-1]

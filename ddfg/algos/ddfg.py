@@ -21,6 +21,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.batch import Batch
 from ddfg.algos.ops import gae, greedy_where_bootstrapped, masked_mean, prev_actions, td_loss
 from ddfg.algos.settings import MaxPlusSettings
 from ddfg.coordination import full_pairwise
@@ -266,21 +267,21 @@ class DDFG(Algorithm):
             self.target_v.load_state_dict(self.vheads.state_dict())
 
     def _unpack(self, batch):
-        obs, actions = batch["obs"], batch["actions"].long()
+        obs, actions = batch.obs, batch.actions.long()
         B, T1, N = obs.shape[:3]
         G = B * T1
-        adj = batch["adjacency"].reshape(G, N, -1)
-        avail = batch["avail"].reshape(G, N, -1).bool()
+        adj = batch.adjacency.reshape(G, N, -1)
+        avail = batch.avail.reshape(G, N, -1).bool()
         return obs, actions, B, T1, N, G, adj, avail
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One Q and V step. batch: obs [B,T+1,N,O], state [B,T+1,S], avail [B,T+1,N,A],
         actions [B,T,N], rewards [B,T], terminated [B,T], mask [B,T], adjacency [B,T+1,N,M]."""
         a = self.cfg.algo
         obs, actions, B, T1, N, G, adj, avail = self._unpack(batch)
         T = T1 - 1
-        mask, rewards = batch["mask"].float(), batch["rewards"].float()
-        cont = 1.0 - batch["terminated"].float()
+        mask, rewards = batch.mask.float(), batch.rewards.float()
+        cont = 1.0 - batch.terminated.float()
         prev = prev_actions(actions)
         h = self.net.rnn(obs, prev)
         H = h.shape[-1]
@@ -347,7 +348,7 @@ class DDFG(Algorithm):
     def concurrent_graph_job(self) -> bool:
         return self.g_opt is not None and self.cfg.algo.overlap_graph_update
 
-    def graph_job(self, batch: dict[str, Tensor]):
+    def graph_job(self, batch: Batch):
         """With ``algo.overlap_graph_update``: the graph update on a copy of the Q network
         and V heads taken now (the round's start), so it can run beside the Q steps, which
         then never race it; the graph policy's own parameters are only trained here."""
@@ -356,7 +357,7 @@ class DDFG(Algorithm):
         q_nets = copy.deepcopy((self.net.rnn, self.net.heads, self.vheads))
         return lambda: self.graph_update(batch, q_nets=q_nets)
 
-    def graph_update(self, batch: dict[str, Tensor], q_nets=None) -> dict[str, float]:
+    def graph_update(self, batch: Batch, q_nets=None) -> dict[str, float]:
         """PPO on the exact set-probability ratio with standardised per-factor GAE.
         ``q_nets``: (rnn, factor heads, V heads) to compute the advantages with; default
         the live ones."""
@@ -366,7 +367,7 @@ class DDFG(Algorithm):
         rnn, heads, vheads = q_nets or (self.net.rnn, self.net.heads, self.vheads)
         obs, actions, B, T1, N, G, adj, avail = self._unpack(batch)
         T, M = T1 - 1, adj.shape[-1]
-        mask = batch["mask"].float()
+        mask = batch.mask.float()
         with torch.no_grad():
             h = rnn(obs, prev_actions(actions)).reshape(G, N, -1)
             groups = group(adj, self.net.max_order)
@@ -381,9 +382,9 @@ class DDFG(Algorithm):
             mean = masked_mean(adv, valid)
             std = (masked_mean((adv - mean).pow(2), valid)).sqrt()
             adv = (adv - mean) / (std + 1e-8)
-            old = batch["graph_logp"].reshape(B, T1, M)[:, :T]
-            state = batch["state"].reshape(G, -1)
-            alive = batch["alive"].reshape(G, N).bool()
+            old = batch.graph_logp.reshape(B, T1, M)[:, :T]
+            state = batch.state.reshape(G, -1)
+            alive = batch.alive.reshape(G, N).bool()
         stats = {}
         for _ in range(a.ppo_epochs):
             probs = self.net.graph_probs(h, state, alive)

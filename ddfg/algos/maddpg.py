@@ -37,6 +37,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.config import AlgoConfig
 from ddfg.networks import AgentRNN
@@ -165,7 +166,7 @@ class MADDPG(Algorithm):
         soft_update(self.target_actor, self.actor, tau)
         soft_update(self.target_critic, self.critic, tau)
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One critic step, one actor step, one soft target update. batch: obs [B,T+1,N,O],
         state [B,T+1,S], avail [B,T+1,N,A], alive [B,T+1,N], actions [B,T,N], rewards [B,T],
         terminated [B,T], mask [B,T]."""
@@ -175,12 +176,12 @@ class MADDPG(Algorithm):
         self.steps += 1
         return stats
 
-    def critic_step(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def critic_step(self, batch: Batch) -> dict[str, float]:
         a = self.cfg.algo
-        obs, actions = batch["obs"], batch["actions"].long()
-        state, avail = batch["state"].float(), batch["avail"].bool()
-        mask, rewards = batch["mask"].float(), batch["rewards"].float()
-        cont = 1.0 - batch["terminated"].float()
+        obs, actions = batch.obs, batch.actions.long()
+        state, avail = batch.state.float(), batch.avail.bool()
+        mask, rewards = batch.mask.float(), batch.rewards.float()
+        cont = 1.0 - batch.terminated.float()
         T = actions.shape[1]
         taken = nn.functional.one_hot(actions, self.spec.n_actions).float()
         q = self.critic(state[:, :T], taken)  # [B, T]
@@ -199,10 +200,10 @@ class MADDPG(Algorithm):
             "q_taken_mean": masked_mean(q.detach(), mask).item(),
         }
 
-    def actor_step(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def actor_step(self, batch: Batch) -> dict[str, float]:
         a = self.cfg.algo
-        obs, actions = batch["obs"], batch["actions"].long()
-        state, avail = batch["state"].float(), batch["avail"].bool()
+        obs, actions = batch.obs, batch.actions.long()
+        state, avail = batch.state.float(), batch.avail.bool()
         B, T, N = actions.shape
         A = self.spec.n_actions
         logits = self.actor.logits(obs, actions)[:, :T]  # [B, T, N, A]
@@ -216,7 +217,7 @@ class MADDPG(Algorithm):
             q_pi = self.critic(state[:, :T].unsqueeze(2).expand(-1, -1, N, -1), joint)
         finally:
             self.critic.requires_grad_(True)
-        weight = batch["mask"].float().unsqueeze(-1) * batch["alive"][:, :T].float()
+        weight = batch.mask.float().unsqueeze(-1) * batch.alive[:, :T].float()
         objective = masked_mean(q_pi, weight)
         reg = masked_mean(logits.pow(2).mean(-1), weight)
         loss = -objective + a.maddpg_action_reg * reg

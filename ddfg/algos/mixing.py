@@ -25,6 +25,7 @@ from torch import Tensor, nn
 
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
 from ddfg.config import AlgoConfig
 from ddfg.mixers import FeedForwardMixer, QMixer
@@ -165,23 +166,23 @@ class MixingAlgorithm(Algorithm):
             if self.mixer is not None:
                 self.target_mixer.load_state_dict(self.mixer.state_dict())
 
-    def step(self, batch: dict[str, Tensor]) -> Step:
+    def step(self, batch: Batch) -> Step:
         """The agent networks over a batch (format as ``DDFG.update``)."""
-        obs, actions = batch["obs"], batch["actions"].long()
+        obs, actions = batch.obs, batch.actions.long()
         prev = prev_actions(actions)
-        avail = batch["avail"].bool()
+        avail = batch.avail.bool()
         h, q = self.net(obs, prev)
         with torch.no_grad():
             h_t, q_t = self.target(obs, prev)
         return Step(
             obs=obs,
             prev=prev,
-            state=batch["state"].float(),
+            state=batch.state.float(),
             avail=avail,
             actions=actions,
-            rewards=batch["rewards"].float(),
-            cont=1.0 - batch["terminated"].float(),
-            mask=batch["mask"].float(),
+            rewards=batch.rewards.float(),
+            cont=1.0 - batch.terminated.float(),
+            mask=batch.mask.float(),
             gamma=self.cfg.algo.gamma,
             h=h,
             q=q,
@@ -191,11 +192,11 @@ class MixingAlgorithm(Algorithm):
         )
 
     @torch.no_grad()
-    def joint_q(self, batch: dict[str, Tensor]) -> Tensor:
+    def joint_q(self, batch: Batch) -> Tensor:
         """Q_tot at the batch's executed actions, [B, T] (no gradients)."""
         return self.mix(self.step(batch))
 
-    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+    def update(self, batch: Batch) -> dict[str, float]:
         """One gradient step. batch: obs [B,T+1,N,O], state [B,T+1,S], avail [B,T+1,N,A],
         actions [B,T,N], rewards [B,T], terminated [B,T], mask [B,T]."""
         s = self.step(batch)

@@ -49,13 +49,13 @@ def _pair(symmetric=True):
 
 
 def _q_and_greedy(algo, batch):
-    obs, actions = batch["obs"], batch["actions"]
+    obs, actions = batch.obs, batch.actions
     B, T1, N = obs.shape[:3]
     h = algo.net.rnn(obs, prev_actions(actions)).reshape(B * T1, N, -1)
-    adj = batch["adjacency"].reshape(B * T1, N, -1)
+    adj = batch.adjacency.reshape(B * T1, N, -1)
     f = algo.net.factors(h, adj)
     taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1).reshape(B * T1, N)
-    avail = batch["avail"].reshape(B * T1, N, -1)
+    avail = batch.avail.reshape(B * T1, N, -1)
     return f.value_at(taken).detach(), algo.net.greedy(f, avail)
 
 

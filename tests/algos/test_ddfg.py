@@ -207,8 +207,8 @@ def test_max_plus_on_the_bootstrap_steps_only_leaves_the_update_unchanged(name, 
     cfg = C.load_config(None, [*TINY, f"algo.name={name}", *extra])
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg)
-    batch["mask"][0, 5:] = 0  # episodes of 5 and 12 steps, padded to the batch's T
-    batch["mask"][1, 12:] = 0
+    batch.mask[0, 5:] = 0  # episodes of 5 and 12 steps, padded to the batch's T
+    batch.mask[1, 12:] = 0
     torch.manual_seed(1)
     ref, _ = tiny_batch(cfg, n=1)
     ref.load_state_dict(algo.state_dict())

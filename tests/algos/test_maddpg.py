@@ -30,12 +30,12 @@ def _tiny_batch(cfg, seed: int = 0):
 
 def expected_actor_q(algo: MADDPG, batch) -> float:
     """Exact mean over valid (t, i) of E_{a ~ pi_i} Q(s_t, u_{-i} from the buffer, a)."""
-    actions, state = batch["actions"], batch["state"].float()
+    actions, state = batch.actions, batch.state.float()
     B, T, N = actions.shape
     A = algo.spec.n_actions
     with torch.no_grad():
         probs = torch.softmax(
-            masked_logits(algo.actor.logits(batch["obs"], actions)[:, :T], batch["avail"][:, :T]),
+            masked_logits(algo.actor.logits(batch.obs, actions)[:, :T], batch.avail[:, :T]),
             -1,
         )  # [B, T, N, A]
         taken = torch.nn.functional.one_hot(actions, A).float()
@@ -46,7 +46,7 @@ def expected_actor_q(algo: MADDPG, batch) -> float:
                 joint[:, :, i] = 0.0
                 joint[:, :, i, a] = 1.0
                 total[:, :, i] += probs[:, :, i, a] * algo.critic(state[:, :T], joint)
-        w = batch["mask"].float().unsqueeze(-1).expand_as(total)
+        w = batch.mask.float().unsqueeze(-1).expand_as(total)
         return float((total * w).sum() / w.sum())
 
 
@@ -188,11 +188,11 @@ def test_checkpoint_round_trip_and_published_weights():
     with torch.no_grad():
         for net in ("actor", "target_actor"):
             assert torch.equal(
-                getattr(algo, net).logits(batch["obs"], batch["actions"]),
-                getattr(other, net).logits(batch["obs"], batch["actions"]),
+                getattr(algo, net).logits(batch.obs, batch.actions),
+                getattr(other, net).logits(batch.obs, batch.actions),
             )
-        joint = torch.nn.functional.one_hot(batch["actions"], algo.spec.n_actions).float()
-        s = batch["state"][:, :-1]
+        joint = torch.nn.functional.one_hot(batch.actions, algo.spec.n_actions).float()
+        s = batch.state[:, :-1]
         for net in ("critic", "target_critic"):
             assert torch.equal(getattr(algo, net)(s, joint), getattr(other, net)(s, joint))
     # the optimisers came back too: the next step is the same

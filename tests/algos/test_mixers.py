@@ -42,12 +42,12 @@ def randomise(module: torch.nn.Module, seed: int, std: float = 1.0) -> None:
 def act_sequence(policy, batch, b: int = 0):
     """Greedy actions and hidden states of ``policy`` along episode b's stored observations."""
     obs, state, avail = (
-        batch["obs"][b : b + 1],
-        batch["state"][b : b + 1],
-        batch["avail"][b : b + 1],
+        batch.obs[b : b + 1],
+        batch.state[b : b + 1],
+        batch.avail[b : b + 1],
     )
-    actions = batch["actions"][b : b + 1]
-    T = int(batch["lengths"][b])
+    actions = batch.actions[b : b + 1]
+    T = int(batch.lengths[b])
     hidden = policy.initial_state(1)
     prev = torch.full((1, obs.shape[2]), -1, dtype=torch.long)
     alive = torch.ones(1, obs.shape[2], dtype=torch.bool)
@@ -215,11 +215,11 @@ def test_qplex_algorithm_q_tot_is_maximised_by_its_actors_choice():
 
 def _ddfg_q_tot(ddfg, batch) -> torch.Tensor:
     """DDFG's Q_tot at the batch's actions, [B, T]."""
-    obs, actions = batch["obs"], batch["actions"].long()
+    obs, actions = batch.obs, batch.actions.long()
     B, T1, N = obs.shape[:3]
     with torch.no_grad():
         h = ddfg.net.rnn(obs, prev_actions(actions))
-        adj = batch["adjacency"].reshape(B * T1, N, -1)
+        adj = batch.adjacency.reshape(B * T1, N, -1)
         f = build_factors(
             ddfg.net.heads, h.reshape(B * T1, N, -1), adj, max_order=1, scaling=ddfg.net.scaling
         )
@@ -251,9 +251,9 @@ def test_vdn_equals_ddfg_without_sampled_factors():
     ddfg.net.load_state_dict(vdn.net.state_dict())
     ddfg.target.load_state_dict(vdn.target.state_dict())
     batch = random_batch(cfg_v, vdn)
-    assert batch["adjacency"].shape[-1] == 0 and ddfg.n_factors == 0
+    assert batch.adjacency.shape[-1] == 0 and ddfg.n_factors == 0
 
-    mask = batch["mask"]
+    mask = batch.mask
     q_v, q_d = vdn.joint_q(batch), _ddfg_q_tot(ddfg, batch)
     assert torch.allclose(q_v[mask], q_d[mask], atol=1e-6, rtol=1e-6)
     assert q_v[mask].abs().max() > 0  # not vacuous

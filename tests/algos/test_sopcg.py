@@ -126,7 +126,7 @@ def test_update_on_a_fixed_batch_reduces_the_td_loss(graph):
     cfg = C.load_config(None, TINY + ["algo.name=sopcg", f"algo.sopcg_graph={graph}"])
     algo, batch, _, _ = losses_go_down(cfg)
     # the batch carries the graphs the policy acted on: trees of N-1 edges on real steps
-    adj, lengths = batch["adjacency"], batch["lengths"]
+    adj, lengths = batch.adjacency, batch.lengths
     for b in range(adj.shape[0]):
         assert (adj[b, : int(lengths[b]) + 1].sum(-2) == 2).all()
 
@@ -144,12 +144,11 @@ def test_stored_graph_is_what_the_target_uses():
     state = algo.state_dict()
     a = algo.update(batch)["loss_q"]
     algo.load_state_dict(state)
-    chain = torch.zeros_like(batch["adjacency"][0, 0])
+    chain = torch.zeros_like(batch.adjacency[0, 0])
     for c in range(chain.shape[1]):
         chain[c, c] = chain[c + 1, c] = True
-    other = dict(
-        batch,
-        adjacency=torch.where(batch["adjacency"].any(-2, keepdim=True), chain, batch["adjacency"]),
+    other = batch.replace(
+        adjacency=torch.where(batch.adjacency.any(-2, keepdim=True), chain, batch.adjacency),
     )
     b = algo.update(other)["loss_q"]
     assert a != pytest.approx(b)

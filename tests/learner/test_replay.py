@@ -53,17 +53,17 @@ def episodes(ep_spec, count, seed=0, max_order=3):
 def assert_matches(batch, b, ep, *, scale=1.0, logp=True):
     """Row b of a padded batch holds episode ep (over its real steps)."""
     T = ep.actions.shape[0]
-    assert int(batch["lengths"][b]) == T
-    np.testing.assert_array_equal(batch["obs"][b, : T + 1].numpy(), ep.obs)
-    np.testing.assert_array_equal(batch["state"][b, : T + 1].numpy(), ep.state)
-    np.testing.assert_array_equal(batch["avail"][b, : T + 1].numpy(), ep.avail.astype(bool))
-    np.testing.assert_array_equal(batch["alive"][b, : T + 1].numpy(), ep.alive.astype(bool))
-    np.testing.assert_array_equal(batch["actions"][b, :T].numpy(), ep.actions.astype(np.int64))
-    np.testing.assert_allclose(batch["rewards"][b, :T].numpy(), ep.rewards * scale, rtol=1e-6)
-    np.testing.assert_array_equal(batch["adjacency"][b, : T + 1].numpy(), ep.adjacency)
+    assert int(batch.lengths[b]) == T
+    np.testing.assert_array_equal(batch.obs[b, : T + 1].numpy(), ep.obs)
+    np.testing.assert_array_equal(batch.state[b, : T + 1].numpy(), ep.state)
+    np.testing.assert_array_equal(batch.avail[b, : T + 1].numpy(), ep.avail.astype(bool))
+    np.testing.assert_array_equal(batch.alive[b, : T + 1].numpy(), ep.alive.astype(bool))
+    np.testing.assert_array_equal(batch.actions[b, :T].numpy(), ep.actions.astype(np.int64))
+    np.testing.assert_allclose(batch.rewards[b, :T].numpy(), ep.rewards * scale, rtol=1e-6)
+    np.testing.assert_array_equal(batch.adjacency[b, : T + 1].numpy(), ep.adjacency)
     if logp:
-        np.testing.assert_array_equal(batch["graph_logp"][b, : T + 1].numpy(), ep.graph_logp)
-    assert bool(batch["terminated"][b, T - 1]) == ep.terminated
+        np.testing.assert_array_equal(batch.graph_logp[b, : T + 1].numpy(), ep.graph_logp)
+    assert bool(batch.terminated[b, T - 1]) == ep.terminated
 
 
 def test_insert_and_batch_round_trip_dtypes_and_shapes():
@@ -74,14 +74,14 @@ def test_insert_and_batch_round_trip_dtypes_and_shapes():
     assert slots == [0, 1, 2, 3, 4] and len(rb) == 5
     batch = rb.batch(np.array(slots))
     Tm = max(e.actions.shape[0] for e in eps_)
-    assert batch["obs"].shape == (5, Tm + 1, N, O) and batch["obs"].dtype == torch.uint8
-    assert batch["state"].shape == (5, Tm + 1, S) and batch["state"].dtype == torch.float32
-    assert batch["avail"].dtype == torch.bool and batch["alive"].dtype == torch.bool
-    assert batch["actions"].dtype == torch.int64 and batch["actions"].shape == (5, Tm, N)
-    assert batch["adjacency"].shape == (5, Tm + 1, N, M)
-    assert batch["adjacency"].dtype == torch.bool
-    assert batch["graph_logp"].shape == (5, Tm + 1, M)
-    assert batch["mask"].shape == batch["terminated"].shape == batch["rewards"].shape == (5, Tm)
+    assert batch.obs.shape == (5, Tm + 1, N, O) and batch.obs.dtype == torch.uint8
+    assert batch.state.shape == (5, Tm + 1, S) and batch.state.dtype == torch.float32
+    assert batch.avail.dtype == torch.bool and batch.alive.dtype == torch.bool
+    assert batch.actions.dtype == torch.int64 and batch.actions.shape == (5, Tm, N)
+    assert batch.adjacency.shape == (5, Tm + 1, N, M)
+    assert batch.adjacency.dtype == torch.bool
+    assert batch.graph_logp.shape == (5, Tm + 1, M)
+    assert batch.mask.shape == batch.terminated.shape == batch.rewards.shape == (5, Tm)
     for b, e in enumerate(eps_):
         assert_matches(batch, b, e)
 
@@ -93,19 +93,19 @@ def test_sample_returns_stored_episodes():
     for e in eps_:
         rb.insert(e)
     batch = rb.sample(4)
-    assert batch["lengths"].shape == (4,)
-    assert "graph_logp" not in batch  # store_logp=False
+    assert batch.lengths.shape == (4,)
+    assert batch.graph_logp is None  # store_logp=False
     by_rewards = {e.rewards.tobytes(): e for e in eps_}
     seen = set()
     for b in range(4):
-        T = int(batch["lengths"][b])
-        key = batch["rewards"][b, :T].numpy().tobytes()
+        T = int(batch.lengths[b])
+        key = batch.rewards[b, :T].numpy().tobytes()
         assert key in by_rewards
         assert_matches(batch, b, by_rewards[key], logp=False)
         seen.add(key)
     assert len(seen) == 4  # without replacement when enough are stored
     # fewer stored than asked: with replacement, still n episodes
-    assert rb.sample(20)["lengths"].shape == (20,)
+    assert rb.sample(20).lengths.shape == (20,)
 
 
 def test_sample_is_reproducible_by_seed():
@@ -116,6 +116,7 @@ def test_sample_is_reproducible_by_seed():
         b.insert(e)
     for _ in range(3):
         x, y = a.sample(5), b.sample(5)
+        x, y = x.tensors(), y.tensors()
         assert all(torch.equal(x[k], y[k]) for k in x)
 
 
@@ -129,7 +130,7 @@ def test_adjacency_bitpacking_round_trip(n_agents, n_factors):
     ep.adjacency[0] = True
     ep.adjacency[1] = False
     rb.insert(ep)
-    got = rb.batch(np.array([0]))["adjacency"][0].numpy()
+    got = rb.batch(np.array([0])).adjacency[0].numpy()
     np.testing.assert_array_equal(got, ep.adjacency)
 
 
@@ -146,7 +147,7 @@ def test_ring_overwrite_keeps_newest_capacity_episodes():
     # a sample only ever sees the newest 4
     newest = {e.rewards.tobytes() for e in eps_[-4:]}
     s = rb.sample(4)
-    got = {s["rewards"][b, : int(s["lengths"][b])].numpy().tobytes() for b in range(4)}
+    got = {s.rewards[b, : int(s.lengths[b])].numpy().tobytes() for b in range(4)}
     assert got == newest
 
 
@@ -158,14 +159,14 @@ def test_latest_n_is_most_recent_oldest_first():
         rb.insert(e)
         if k == 1:
             batch = rb.latest(3)  # fewer stored than asked
-            assert batch["lengths"].shape == (2,)
+            assert batch.lengths.shape == (2,)
             assert_matches(batch, 0, eps_[0])
             assert_matches(batch, 1, eps_[1])
     batch = rb.latest(3)
-    assert batch["lengths"].shape == (3,)
+    assert batch.lengths.shape == (3,)
     for b, e in enumerate(eps_[4:]):
         assert_matches(batch, b, e)
-    assert rb.latest()["lengths"].tolist() == [e.actions.shape[0] for e in eps_[2:]]
+    assert rb.latest().lengths.tolist() == [e.actions.shape[0] for e in eps_[2:]]
 
 
 def test_padding_of_mask_terminated_and_avail():
@@ -179,14 +180,14 @@ def test_padding_of_mask_terminated_and_avail():
     rb.insert(short)
     rb.insert(long)
     batch = rb.batch(np.array([0, 1]))
-    assert batch["mask"].tolist() == [[True] * 3 + [False] * 4, [True] * 7]
-    assert batch["terminated"].tolist() == [[False, False, True] + [False] * 4, [False] * 7]
-    av = batch["avail"][0].numpy()  # [T+1=8, N, A]
+    assert batch.mask.tolist() == [[True] * 3 + [False] * 4, [True] * 7]
+    assert batch.terminated.tolist() == [[False, False, True] + [False] * 4, [False] * 7]
+    av = batch.avail[0].numpy()  # [T+1=8, N, A]
     want = np.zeros((4, N, A), dtype=bool)
     want[..., 1] = True
     np.testing.assert_array_equal(av[:4], want)  # steps 0..3: real (3 is the final obs)
     assert av[4:].all()  # padding steps: every action available
-    np.testing.assert_array_equal(batch["avail"][1].numpy(), long.avail.astype(bool))
+    np.testing.assert_array_equal(batch.avail[1].numpy(), long.avail.astype(bool))
 
 
 def test_episode_too_long_is_rejected_and_buffer_unchanged():
@@ -212,7 +213,7 @@ def test_reward_normalisation_scale_is_inverse_std_of_all_inserted():
     assert plain.reward_scale() == 1.0
     batch, raw = rb.latest(), plain.latest()
     np.testing.assert_allclose(
-        batch["rewards"].numpy(), raw["rewards"].numpy() * rb.reward_scale(), rtol=1e-6
+        batch.rewards.numpy(), raw.rewards.numpy() * rb.reward_scale(), rtol=1e-6
     )
 
 
@@ -232,6 +233,7 @@ def _save_load(obj, tmp_path):
 
 
 def _assert_same(x, y):
+    x, y = x.tensors(), y.tensors()
     assert x.keys() == y.keys()
     for k in x:
         assert torch.equal(x[k], y[k]), k
@@ -305,7 +307,7 @@ def test_standardise_uses_the_moments_of_the_steps_stored_now(tmp_path):
     for b, e in enumerate(eps_[-3:]):
         T = e.actions.shape[0]
         np.testing.assert_allclose(
-            batch["rewards"][b, :T].numpy(),
+            batch.rewards[b, :T].numpy(),
             (e.rewards - kept.mean()) / kept.std(),
             rtol=1e-5,
             atol=1e-6,
@@ -331,6 +333,6 @@ def test_time_limit_terminal_marks_full_length_episodes_only():
             e.terminated = False
             rb.insert(e)
         batch = rb.latest()
-        lens = batch["lengths"]
-        flags[on] = [bool(batch["terminated"][b, int(lens[b]) - 1]) for b in range(2)]
+        lens = batch.lengths
+        flags[on] = [bool(batch.terminated[b, int(lens[b]) - 1]) for b in range(2)]
     assert flags == {False: [False, False], True: [True, False]}

@@ -54,8 +54,8 @@ def test_a_record_becomes_a_valid_message_and_a_replay_slot_under_the_same_names
     assert set(rb.data) == set(schema.ARRAY_NAMES)
     batch = rb.batch(np.array([0]))
     for name in ("obs", "state", "adjacency", "graph_logp"):
-        np.testing.assert_array_equal(batch[name][0].numpy(), getattr(ep, name))
-    np.testing.assert_array_equal(batch["actions"][0].numpy(), ep.actions)
+        np.testing.assert_array_equal(getattr(batch, name)[0].numpy(), getattr(ep, name))
+    np.testing.assert_array_equal(batch.actions[0].numpy(), ep.actions)
     # checkpoints keep the schema's names
     assert {"adjacency", "graph_logp", "weights_version"} <= set(rb.state_dict())
 

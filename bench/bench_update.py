@@ -88,6 +88,23 @@ def _setup():
     return cfg, spec, learner, episodes, gen_s
 
 
+def _unpack(batch):
+    """The batch as the stage re-traces read it: obs, actions, B, T+1, N, G, adj, avail."""
+    obs, actions = batch.obs, batch.actions
+    B, T1, N = obs.shape[:3]
+    G = B * T1
+    return (
+        obs,
+        actions,
+        B,
+        T1,
+        N,
+        G,
+        batch.adjacency.reshape(G, N, -1),
+        batch.avail.reshape(G, N, -1),
+    )
+
+
 def staged_update(algo, batch) -> dict[str, float]:
     """``DDFG.update`` re-traced with the same calls, timing each stage (ms).
 
@@ -106,7 +123,7 @@ def staged_update(algo, batch) -> dict[str, float]:
     def mark():
         marks.append(time.perf_counter())
 
-    obs, actions, B, T1, N, G, adj, avail = algo._unpack(batch)
+    obs, actions, B, T1, N, G, adj, avail = _unpack(batch)
     T = T1 - 1
     mask, rewards = batch.mask.float(), batch.rewards.float()
     cont = 1.0 - batch.terminated.float()
@@ -170,7 +187,7 @@ def graph_prep(algo, batch) -> None:
     from ddfg.factors import build_factors, factor_v, group
 
     a, net = algo.cfg.algo, algo.net
-    obs, actions, B, T1, N, G, adj, avail = algo._unpack(batch)
+    obs, actions, B, T1, N, G, adj, avail = _unpack(batch)
     T, M = T1 - 1, adj.shape[-1]
     mask = batch.mask.float()
     with torch.no_grad():

@@ -221,6 +221,97 @@ class DDFGPolicy(RecurrentPolicy):
         return epsilon_greedy(actions, avail, epsilon, generator), adj, logp
 
 
+# --- DDFG's losses: pure functions (no optimiser, no state); DDFG.update composes them ---
+
+
+def q_loss(
+    f: Factors, f_target: Factors, batch: Batch, u_next: Tensor, *, gamma: float, over_weight: float
+) -> tuple[Tensor, Tensor]:
+    """The TD loss of Q_tot at the taken actions (``td_loss``: weight ``over_weight`` where
+    Q_tot lies above its target) -> (loss, Q_tot [B, T]).
+
+    ``f``: the online factors of every step [G = B (T+1)] on the stored graph (with grad);
+    ``f_target``: the target net's on the same graph; ``u_next`` Long[G, N]: the joint
+    action each target bootstraps from (double Q: the online net's choice). Target:
+    r_t + gamma (1 - terminated_t) Q_target(t+1, u_next[t+1]), detached."""
+    B, T1, N = batch.obs.shape[:3]
+    T = T1 - 1
+    taken = torch.cat([batch.actions, batch.actions.new_zeros(B, 1, N)], 1).reshape(B * T1, N)
+    q = f.value_at(taken).reshape(B, T1)[:, :T]
+    with torch.no_grad():
+        q_next = f_target.value_at(u_next).reshape(B, T1)[:, 1:]
+        y = batch.rewards + gamma * (1.0 - batch.terminated.float()) * q_next
+    return td_loss(q, y, batch.mask.float(), over_weight), q
+
+
+def v_loss(
+    vheads: ValueHeads,
+    target_v: ValueHeads,
+    h: Tensor,
+    h_target: Tensor,
+    f: Factors,
+    groups,
+    batch: Batch,
+    *,
+    gamma: float,
+) -> Tensor:
+    """The masked squared TD error of V_tot = sum of the per-factor V heads on the stored
+    graph: h, h_target [G, N, H] (h with or without grad: the caller decides whether V's
+    gradients reach the RNN)."""
+    B, T1 = batch.obs.shape[:2]
+    T = T1 - 1
+    with torch.no_grad():
+        v_next, _ = factor_v(target_v, h_target, groups, f.n_factors, f.scale)
+        cont = 1.0 - batch.terminated.float()
+        y_v = batch.rewards + gamma * cont * v_next.reshape(B, T1)[:, 1:]
+    v, _ = factor_v(vheads, h, groups, f.n_factors, f.scale)
+    return masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), batch.mask.float())
+
+
+def factor_advantages(q_j: Tensor, v_j: Tensor, mask: Tensor, discount: float) -> Tensor:
+    """Standardised per-factor GAE: q_j, v_j [B, T, M] (factor j's Q at the greedy joint
+    action and its V), mask [B, T] -> advantages [B, T, M] with mean 0 and std 1 over
+    the valid steps (``discount`` = gamma * lambda)."""
+    adv = gae(q_j - v_j, mask, discount)
+    valid = mask.unsqueeze(-1).expand_as(adv)
+    mean = masked_mean(adv, valid)
+    std = (masked_mean((adv - mean).pow(2), valid)).sqrt()
+    return (adv - mean) / (std + 1e-8)
+
+
+def graph_loss(
+    probs: Tensor,
+    adjacency: Tensor,
+    old_logp: Tensor,
+    adv: Tensor,
+    mask: Tensor,
+    *,
+    max_order: int,
+    clip: float,
+    entropy_coef: float,
+) -> tuple[Tensor, dict[str, Tensor]]:
+    """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
+    minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached).
+
+    probs [B, T+1, N, M] (the graph policy now), adjacency Bool[B, T+1, N, M] (sampled),
+    old_logp [B, T, M] (at sampling), adv [B, T, M], mask [B, T]."""
+    B, T1, N, M = probs.shape
+    T = T1 - 1
+    flat = probs.reshape(B * T1, N, M)
+    logp = set_log_prob(flat, adjacency.reshape(B * T1, N, M), max_order).reshape(B, T1, M)
+    ratio = torch.exp(logp[:, :T] - old_logp)
+    clipped = ratio.clamp(1 - clip, 1 + clip)
+    valid = mask.unsqueeze(-1).expand_as(adv)
+    pg = -masked_mean(torch.min(ratio * adv, clipped * adv), valid)
+    ent = masked_mean(factor_entropy(flat).reshape(B, T1)[:, :T], mask)
+    stats = {
+        "pg": pg.detach(),
+        "entropy": ent.detach(),
+        "ratio_dev": masked_mean((ratio.detach() - 1).abs(), valid),
+    }
+    return pg - entropy_coef * ent, stats
+
+
 @register("ddfg", settings=DDFGSettings)
 class DDFG(Algorithm):
     uses_graph_buffer = True
@@ -266,59 +357,33 @@ class DDFG(Algorithm):
             self.target.load_state_dict(self.net.state_dict())
             self.target_v.load_state_dict(self.vheads.state_dict())
 
-    def _unpack(self, batch):
-        obs, actions = batch.obs, batch.actions.long()
-        B, T1, N = obs.shape[:3]
-        G = B * T1
-        adj = batch.adjacency.reshape(G, N, -1)
-        avail = batch.avail.reshape(G, N, -1).bool()
-        return obs, actions, B, T1, N, G, adj, avail
+    def _factors(self, rnn, heads, batch: Batch, groups=None):
+        """(h [G, N, H], groups, factors) of ``rnn``/``heads`` on the stored graphs."""
+        B, T1, N = batch.obs.shape[:3]
+        h = rnn(batch.obs, prev_actions(batch.actions)).reshape(B * T1, N, -1)
+        adj = batch.adjacency.reshape(B * T1, N, -1)
+        groups = group(adj, self.net.max_order) if groups is None else groups
+        f = build_factors(
+            heads, h, adj, max_order=self.net.max_order, scaling=self.net.scaling, groups=groups
+        )
+        return h, groups, f
 
     def update(self, batch: Batch) -> dict[str, float]:
-        """One Q and V step. batch: obs [B,T+1,N,O], state [B,T+1,S], avail [B,T+1,N,A],
-        actions [B,T,N], rewards [B,T], terminated [B,T], mask [B,T], adjacency [B,T+1,N,M]."""
+        """One Q and V step on Q-replay episodes."""
         a = self.cfg.algo
-        obs, actions, B, T1, N, G, adj, avail = self._unpack(batch)
-        T = T1 - 1
-        mask, rewards = batch.mask.float(), batch.rewards.float()
-        cont = 1.0 - batch.terminated.float()
-        prev = prev_actions(actions)
-        h = self.net.rnn(obs, prev)
-        H = h.shape[-1]
-        groups = group(adj, self.net.max_order)
-        f = build_factors(
-            self.net.heads,
-            h.reshape(G, N, H),
-            adj,
-            max_order=self.net.max_order,
-            scaling=self.net.scaling,
-            groups=groups,
-        )
-        taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1).reshape(G, N)
-        q = f.value_at(taken).reshape(B, T1)[:, :T]
+        B, T1, N = batch.obs.shape[:3]
+        h, groups, f = self._factors(self.net.rnn, self.net.heads, batch)
         # Double Q: the online net's max-plus on the stored graph, scored by the target net,
         # only on the steps a target bootstraps from (never step 0 or the padding); the
         # other rows keep action 0, which only padded (masked) targets read.
-        u_star = greedy_where_bootstrapped(self.net.greedy, f, avail, mask)
+        avail = batch.avail.reshape(B * T1, N, -1)
+        u_next = greedy_where_bootstrapped(self.net.greedy, f, avail, batch.mask.float())
         with torch.no_grad():
-            h_t = self.target.rnn(obs, prev).reshape(G, N, H)
-            ft = build_factors(
-                self.target.heads,
-                h_t,
-                adj,
-                max_order=self.net.max_order,
-                scaling=self.net.scaling,
-                groups=groups,
-            )
-            q_next = ft.value_at(u_star).reshape(B, T1)[:, 1:]
-            y = rewards + a.gamma * cont * q_next
-            v_next, _ = factor_v(self.target_v, h_t, groups, f.n_factors, f.scale)
-            y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
+            h_t, _, f_t = self._factors(self.target.rnn, self.target.heads, batch, groups)
         w_over = self.td_over_weight  # < 1: optimistic, overestimates weigh less
-        loss_q = td_loss(q, y, mask, w_over)
+        loss_q, q = q_loss(f, f_t, batch, u_next, gamma=a.gamma, over_weight=w_over)
         h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
-        v, _ = factor_v(self.vheads, h_v.reshape(G, N, H), groups, f.n_factors, f.scale)
-        loss_v = masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), mask)
+        loss_v = v_loss(self.vheads, self.target_v, h_v, h_t, f, groups, batch, gamma=a.gamma)
         self.q_opt.zero_grad(set_to_none=True)
         if self.v_shared:
             (loss_q + loss_v).backward()
@@ -334,7 +399,7 @@ class DDFG(Algorithm):
             "loss_q": loss_q.item(),
             "loss_v": loss_v.item(),
             "grad_norm_q": float(gn),
-            "q_taken_mean": masked_mean(q.detach(), mask).item(),
+            "q_taken_mean": masked_mean(q.detach(), batch.mask.float()).item(),
             "td_over_weight": w_over,
         }
 
@@ -365,43 +430,39 @@ class DDFG(Algorithm):
             return {}
         a = self.cfg.algo
         rnn, heads, vheads = q_nets or (self.net.rnn, self.net.heads, self.vheads)
-        obs, actions, B, T1, N, G, adj, avail = self._unpack(batch)
-        T, M = T1 - 1, adj.shape[-1]
+        B, T1, N = batch.obs.shape[:3]
+        T, M = T1 - 1, batch.adjacency.shape[-1]
         mask = batch.mask.float()
         with torch.no_grad():
-            h = rnn(obs, prev_actions(actions)).reshape(G, N, -1)
-            groups = group(adj, self.net.max_order)
-            f = build_factors(
-                heads, h, adj, max_order=self.net.max_order, scaling=self.net.scaling, groups=groups
-            )
-            q_j = f.per_factor_at(self.net.greedy(f, avail))
+            h, groups, f = self._factors(rnn, heads, batch)
+            q_j = f.per_factor_at(self.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
             _, v_j = factor_v(vheads, h, groups, M, f.scale)
-            delta = (q_j - v_j).reshape(B, T1, M)[:, :T]
-            adv = gae(delta, mask, a.gamma * a.gae_lambda)
-            valid = mask.unsqueeze(-1).expand_as(adv)
-            mean = masked_mean(adv, valid)
-            std = (masked_mean((adv - mean).pow(2), valid)).sqrt()
-            adv = (adv - mean) / (std + 1e-8)
-            old = batch.graph_logp.reshape(B, T1, M)[:, :T]
-            state = batch.state.reshape(G, -1)
-            alive = batch.alive.reshape(G, N).bool()
+            q_j, v_j = (x.reshape(B, T1, M)[:, :T] for x in (q_j, v_j))
+            adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda)
+            old = batch.graph_logp[:, :T]
+            state = batch.state.reshape(B * T1, -1)
+            alive = batch.alive.reshape(B * T1, N)
         stats = {}
         for _ in range(a.ppo_epochs):
-            probs = self.net.graph_probs(h, state, alive)
-            logp = set_log_prob(probs, adj, self.net.max_order).reshape(B, T1, M)[:, :T]
-            ratio = torch.exp(logp - old)
-            clipped = ratio.clamp(1 - a.ppo_clip, 1 + a.ppo_clip)
-            loss_pg = -masked_mean(torch.min(ratio * adv, clipped * adv), valid)
-            ent = masked_mean(factor_entropy(probs).reshape(B, T1)[:, :T], mask)
-            loss = loss_pg - a.entropy_coef * ent
+            probs = self.net.graph_probs(h, state, alive).reshape(B, T1, N, M)
+            loss, parts = graph_loss(
+                probs,
+                batch.adjacency,
+                old,
+                adv,
+                mask,
+                max_order=self.net.max_order,
+                clip=a.ppo_clip,
+                entropy_coef=a.entropy_coef,
+            )
             self.g_opt.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(self.net.graph.parameters(), a.grad_clip_graph)
             self.g_opt.step()
             stats = {
-                "loss_graph": loss_pg.item(),
-                "graph_entropy": ent.item(),
-                "graph_ratio_dev": masked_mean((ratio.detach() - 1).abs(), valid).item(),
+                "loss_graph": parts["pg"].item(),
+                "graph_entropy": parts["entropy"].item(),
+                "graph_ratio_dev": parts["ratio_dev"].item(),
             }
         return stats
 

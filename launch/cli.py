@@ -219,6 +219,16 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from ddfg.compare import PAPER_CURVES
+    from ddfg.report import report
+
+    md = report(args.run_dirs, args.out, max_steps=args.max_steps, path=args.curves or PAPER_CURVES)
+    print(md, end="")
+    print(f"wrote {args.out}/report.md and its figures")
+    return 0
+
+
 def cmd_compare(args) -> int:
     from ddfg.compare import PAPER_CURVES, compare
 
@@ -306,6 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--out", default=None, help="PNG of the curves")
     cp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")
     cp.set_defaults(func=cmd_compare)
+    rp = sub.add_parser(
+        "report", help="the paper's table and figures: runs by algorithm and setting"
+    )
+    rp.add_argument("run_dirs", nargs="+")
+    rp.add_argument("--out", required=True, help="folder for report.md and report_<setting>.png")
+    rp.add_argument("--max-steps", type=int, default=None, help="clip every curve here")
+    rp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")
+    rp.set_defaults(func=cmd_report)
     return p
 
 

@@ -219,6 +219,25 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from launch.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(args.config, args.out)
+    print(f"sweep {sweep.name}: {len(sweep.runs)} runs in {sweep.out}", flush=True)
+    result = run_sweep(sweep, max_parallel=args.max_parallel)
+    failed = [n for n, r in result.items() if r.startswith("failed")]
+    print(
+        f"sweep {sweep.name}: {len(result) - len(failed)} of {len(result)} runs done"
+        + (
+            f"; failed: {', '.join(failed)} (see their .log; run the sweep again to resume)"
+            if failed
+            else ""
+        ),
+        flush=True,
+    )
+    return 1 if failed else 0
+
+
 def cmd_report(args) -> int:
     from ddfg.compare import PAPER_CURVES
     from ddfg.report import report
@@ -316,6 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--out", default=None, help="PNG of the curves")
     cp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")
     cp.set_defaults(func=cmd_compare)
+    sw = sub.add_parser("sweep", help="a grid of runs (resumable), K at once")
+    sw.add_argument("--config", required=True, help="the sweep file (deploy/configs/sweeps/)")
+    sw.add_argument("--out", default=None, help="folder of its runs (runs/sweeps/<name>)")
+    sw.add_argument("--max-parallel", type=int, default=None, help="runs at once")
+    sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser(
         "report", help="the paper's table and figures: runs by algorithm and setting"
     )

@@ -1,0 +1,65 @@
+"""``ddfg sweep``: a grid of runs, at most K at once, resumable (finished runs skipped,
+unfinished ones resumed), a bad key named before anything starts."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from ddfg import config as C
+from ddfg.records import read_jsonl
+from launch.sweep import load_sweep, run_state, run_sweep
+from tests.algos.helpers import MATRIX_RUN
+
+
+def sweep_file(tmp_path, steps: int, **extra) -> str:
+    data = {
+        "name": "tiny",
+        "base": [*MATRIX_RUN, f"run.total_env_steps={steps}", "eval.every_env_steps=100"],
+        "axes": {"algo": {"vdn": ["algo.name=vdn"], "qmix": ["algo.name=qmix"]}},
+        "seeds": [0],
+        "max_parallel": 2,
+        **extra,
+    }
+    path = tmp_path / f"sweep{steps}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+def test_a_sweep_runs_its_grid_then_skips_and_resumes(tmp_path, capsys):
+    out = tmp_path / "runs"
+    sweep = load_sweep(sweep_file(tmp_path, 200), out)
+    assert [r.name for r in sweep.runs] == ["vdn-s0", "qmix-s0"]
+    assert run_sweep(sweep, poll_s=0.2) == {"vdn-s0": "done", "qmix-s0": "done"}
+    for name, algo in (("vdn-s0", "vdn"), ("qmix-s0", "qmix")):
+        assert run_state(out / name, 200) == "done"
+        stored = yaml.safe_load((out / name / "config.yaml").read_text())
+        assert stored["algo"]["name"] == algo and stored["run"]["seed"] == 0
+        assert read_jsonl(out / name / "metrics.jsonl")[-1]["env_steps"] >= 200
+    # again: nothing to do
+    assert run_sweep(sweep, poll_s=0.2) == {"vdn-s0": "skipped", "qmix-s0": "skipped"}
+    # a larger budget: both are unfinished now, and resume (not start over)
+    longer = load_sweep(sweep_file(tmp_path, 400), out)
+    assert run_state(out / "vdn-s0", longer.runs[0].total_env_steps) == "unfinished"
+    capsys.readouterr()
+    assert run_sweep(longer, max_parallel=1, poll_s=0.2) == {"vdn-s0": "done", "qmix-s0": "done"}
+    assert "vdn-s0 resumed" in capsys.readouterr().out
+    lines = read_jsonl(out / "vdn-s0" / "metrics.jsonl")
+    assert lines[-1]["env_steps"] >= 400
+    assert min(r["env_steps"] for r in lines if "loss_q" in r) < 200  # the old lines kept
+
+
+def test_a_bad_sweep_is_named_before_anything_starts(tmp_path):
+    path = sweep_file(tmp_path, 200, axes={"algo": {"x": ["algo.nmae=vdn"]}})
+    with pytest.raises(C.ConfigError, match="unknown config key 'algo.nmae'"):
+        load_sweep(path, tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()
+    with pytest.raises(C.ConfigError, match="unknown keys"):
+        load_sweep(sweep_file(tmp_path, 200, seed=[1]), tmp_path / "runs")
+
+
+@pytest.mark.parametrize("name", ["hopp-small", "hopp-paper"])
+def test_the_example_sweeps_load(name):
+    sweep = load_sweep(C.CONFIG_DIR / "sweeps" / f"{name}.yaml")
+    assert len({r.name for r in sweep.runs}) == len(sweep.runs) >= 12
+    assert all(r.total_env_steps >= 500_000 for r in sweep.runs)

@@ -224,7 +224,12 @@ def cmd_sweep(args) -> int:
 
     sweep = load_sweep(args.config, args.out)
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs in {sweep.out}", flush=True)
-    result = run_sweep(sweep, max_parallel=args.max_parallel)
+    result = run_sweep(
+        sweep,
+        max_parallel=args.max_parallel,
+        ray_address=args.ray_address,
+        listen_host=args.listen_host,
+    )
     failed = [n for n, r in result.items() if r.startswith("failed")]
     print(
         f"sweep {sweep.name}: {len(result) - len(failed)} of {len(result)} runs done"
@@ -339,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--config", required=True, help="the sweep file (deploy/configs/sweeps/)")
     sw.add_argument("--out", default=None, help="folder of its runs (runs/sweeps/<name>)")
     sw.add_argument("--max-parallel", type=int, default=None, help="runs at once")
+    sw.add_argument("--ray-address", default=None, help="run each run as a task on this cluster")
+    sw.add_argument(
+        "--listen-host", default="127.0.0.1", help="learners' listen host (0.0.0.0: multi-node)"
+    )
     sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser(
         "report", help="the paper's table and figures: runs by algorithm and setting"

@@ -16,6 +16,12 @@ file order), with its own ports (so processes-mode runs never collide) and its l
 its directory. The sweep resumes: a finished run (its last metrics line at its budget) is
 skipped, an unfinished one resumed with ``--resume``. A run that fails is reported and the
 others go on; the exit status is non-zero if any failed.
+
+On a Ray cluster (``--ray-address ADDR``) each run is a Ray task (one CPU: its learner,
+the ``ddfg train run.mode=ray`` driver) on whichever node Ray picks, and its actors are Ray
+actors placed by Ray. Every node needs the project installed at the same path and the
+sweep's folder on a filesystem they share; for actors on other nodes than their learner,
+give ``--listen-host 0.0.0.0`` (default: loopback, which pins a run's actors to its node).
 """
 
 from __future__ import annotations
@@ -124,23 +130,58 @@ def run_state(run_dir: Path, total_env_steps: int) -> str:
     return "done" if last >= total_env_steps else "unfinished"
 
 
-def _command(sweep: Sweep, run: SweepRun, slot: int, resume: bool) -> list[str]:
-    cmd = [sys.executable, "-m", "launch.cli", "train"]
+def _command(
+    sweep: Sweep,
+    run: SweepRun,
+    slot: int,
+    resume: bool,
+    ray_address: str | None = None,
+    host: str = "127.0.0.1",
+) -> list[str]:
+    """The ``ddfg train`` arguments of one run (after ``python -m launch.cli``)."""
+    cmd = ["train"]
     if sweep.config:
         cmd += ["--config", sweep.config]
     if resume:
         cmd.append("--resume")
+    if ray_address:
+        cmd += ["--ray-address", ray_address, "run.mode=ray"]
     ports = [  # first: the sweep's own overrides may set them otherwise (metrics.port=0)
-        f"transport.listen=tcp/127.0.0.1:{LISTEN_BASE + slot}",
+        f"transport.listen=tcp/{host}:{LISTEN_BASE + slot}",
         f"metrics.port={METRICS_BASE + slot}",
     ]
     return cmd + [*ports, *run.overrides, f"run.dir={sweep.out / run.name}", "run.progress=false"]
 
 
-def run_sweep(sweep: Sweep, *, max_parallel: int | None = None, poll_s: float = 1.0) -> dict:
-    """Run the sweep's runs that are not done, at most ``max_parallel`` at once; returns
-    {run name: "skipped" | "done" | "failed (rc N)"} and prints one line per event."""
+def _train_process(args: list[str], log_path: str, cwd: str) -> int:
+    """``python -m launch.cli <args>`` to the end, output appended to ``log_path``; a Ray
+    task's body too (a cancelled task stops its run, which checkpoints on SIGTERM)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    with open(log_path, "ab") as log:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "launch.cli", *args], stdout=log, stderr=log, cwd=cwd, env=env
+        )
+        try:
+            return p.wait()
+        except BaseException:
+            p.terminate()
+            p.wait(timeout=120)
+            raise
+
+
+def run_sweep(
+    sweep: Sweep,
+    *,
+    max_parallel: int | None = None,
+    poll_s: float = 1.0,
+    ray_address: str | None = None,
+    listen_host: str = "127.0.0.1",
+) -> dict:
+    """Run the sweep's runs that are not done, at most ``max_parallel`` at once (on this
+    machine, or as Ray tasks with ``ray_address``); returns {run name: "skipped" | "done"
+    | "failed (rc N)"} and prints one line per event."""
     k = max(1, int(max_parallel or sweep.max_parallel))
+    sweep.out = sweep.out.resolve()
     sweep.out.mkdir(parents=True, exist_ok=True)
     todo, result = [], {}
     for r in sweep.runs:
@@ -150,32 +191,86 @@ def run_sweep(sweep: Sweep, *, max_parallel: int | None = None, poll_s: float = 
             print(f"sweep {sweep.name}: {r.name} done already, skipped", flush=True)
         else:
             todo.append((r, state == "unfinished"))
-    running: dict[int, tuple[SweepRun, subprocess.Popen]] = {}
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    pool = _RayPool(ray_address) if ray_address else _ProcessPool()
+    running: dict[int, tuple[SweepRun, object]] = {}
+    cwd = str(Path.cwd())
     try:
         while todo or running:
             for slot in range(k):
                 if slot not in running and todo:
                     r, resume = todo.pop(0)
-                    log = open(sweep.out / f"{r.name}.log", "ab")
-                    p = subprocess.Popen(
-                        _command(sweep, r, slot, resume), stdout=log, stderr=log, env=env
-                    )
-                    log.close()
-                    running[slot] = (r, p)
+                    args = _command(sweep, r, slot, resume, ray_address, listen_host)
+                    running[slot] = (r, pool.start(args, str(sweep.out / f"{r.name}.log"), cwd))
                     how = "resumed" if resume else "started"
-                    print(f"sweep {sweep.name}: {r.name} {how} (pid {p.pid})", flush=True)
-            for slot, (r, p) in list(running.items()):
-                rc = p.poll()
+                    print(f"sweep {sweep.name}: {r.name} {how}", flush=True)
+            for slot, (r, job) in list(running.items()):
+                rc = pool.poll(job)
                 if rc is not None:
                     del running[slot]
                     result[r.name] = "done" if rc == 0 else f"failed (rc {rc})"
                     print(f"sweep {sweep.name}: {r.name} {result[r.name]}", flush=True)
             if running:
-                time.sleep(poll_s)
+                pool.wait([job for _, job in running.values()], poll_s)
     finally:  # Ctrl-C: stop what runs (each checkpoints on SIGTERM; the next call resumes)
-        for _, p in running.values():
-            p.terminate()
-        for _, p in running.values():
-            p.wait()
+        pool.stop([job for _, job in running.values()])
     return result
+
+
+class _ProcessPool:
+    """Runs as child processes of this one."""
+
+    def start(self, args: list[str], log: str, cwd: str) -> subprocess.Popen:
+        f = open(log, "ab")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        cmd = [sys.executable, "-m", "launch.cli", *args]
+        p = subprocess.Popen(cmd, stdout=f, stderr=f, cwd=cwd, env=env)
+        f.close()
+        return p
+
+    def poll(self, p: subprocess.Popen) -> int | None:
+        return p.poll()
+
+    def wait(self, jobs, timeout_s: float) -> None:
+        time.sleep(timeout_s)
+
+    def stop(self, jobs) -> None:
+        for p in jobs:
+            p.terminate()
+        for p in jobs:
+            p.wait()
+
+
+class _RayPool:
+    """Runs as Ray tasks (``_train_process`` on a node Ray picks, one CPU)."""
+
+    def __init__(self, address: str):
+        import ray
+
+        self.ray = ray
+        ray.init(address=address, log_to_driver=False)
+        self.task = ray.remote(num_cpus=1, max_retries=0)(_train_process)
+
+    def start(self, args: list[str], log: str, cwd: str):
+        return self.task.remote(args, log, cwd)
+
+    def poll(self, ref) -> int | None:
+        ready, _ = self.ray.wait([ref], timeout=0)
+        if not ready:
+            return None
+        try:
+            return int(self.ray.get(ref))
+        except Exception:  # the task itself failed (its node lost, say)
+            return -1
+
+    def wait(self, refs, timeout_s: float) -> None:
+        self.ray.wait(list(refs), num_returns=1, timeout=timeout_s)
+
+    def stop(self, refs) -> None:
+        for ref in refs:
+            self.ray.cancel(ref)  # KeyboardInterrupt in the task: it stops its run
+        for ref in refs:
+            try:
+                self.ray.get(ref, timeout=150)
+            except Exception:
+                pass
+        self.ray.shutdown()

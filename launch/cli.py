@@ -200,7 +200,7 @@ def cmd_eval(args) -> int:
     cfg_dict = state["config"]
     if args.overrides:
         cfg_dict = C._merge(cfg_dict, C.parse_overrides(args.overrides))
-    cfg = C.from_dict(cfg_dict)
+    cfg = C.from_dict(C.with_defaults(cfg_dict))
     n = args.episodes or cfg.eval.episodes
     algo = build(cfg, env_spec(cfg))
     algo.load_state_dict(state["learner"]["algo"])
@@ -208,6 +208,30 @@ def cmd_eval(args) -> int:
     res = evaluate_policy(env, algo.make_policy(), n, seed=cfg.run.seed)
     res["episodes"] = n
     print(json.dumps(res, sort_keys=True))
+    return 0
+
+
+def cmd_render(args) -> int:
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec, make_batch_env
+    from ddfg.render import draw, record_episode
+    from learner import checkpoint as ckpt
+
+    state = ckpt.load(args.checkpoint)
+    cfg = C.from_dict(C.with_defaults(state["config"]))
+    if cfg.env.name not in ("hopp", "pp"):
+        raise C.ConfigError(f"render draws HO-PP grids; this checkpoint's env is {cfg.env.name}")
+    algo = build(cfg, env_spec(cfg))
+    algo.load_state_dict(state["learner"]["algo"])
+    frames = record_episode(
+        make_batch_env(cfg.env, 1, args.seed), algo.make_policy(), seed=args.seed
+    )
+    shown = frames[: args.frames] if args.frames else frames
+    out = draw(shown, args.out, grid_size=cfg.env.grid_size, fps=args.fps)
+    caps = sum(f.captures for f in frames)
+    fails = sum(f.fails for f in frames)
+    ret = sum(f.reward for f in frames)
+    print(f"{out}: {len(frames)} steps, return {ret:.1f}, {caps} captures, {fails} failed catches")
     return 0
 
 
@@ -317,6 +341,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=None)
     e.add_argument("overrides", nargs="*", metavar="key=value")
     e.set_defaults(func=cmd_eval)
+    rd = sub.add_parser("render", help="one greedy HO-PP episode with its factor graphs")
+    rd.add_argument("--checkpoint", required=True)
+    rd.add_argument("--out", required=True, help="FILE.gif (pillow) or FILE.mp4 (ffmpeg)")
+    rd.add_argument("--seed", type=int, default=0, help="the env's seed")
+    rd.add_argument("--fps", type=int, default=4)
+    rd.add_argument("--frames", type=int, default=None, help="draw only the first N steps")
+    rd.set_defaults(func=cmd_render)
     pl = sub.add_parser("plot", help="learning curves of run directories")
     pl.add_argument("run_dirs", nargs="+")
     pl.add_argument("--out", default=None)

@@ -196,12 +196,18 @@ def evaluate_policy(
     if env.n_envs < n_episodes:
         raise ValueError(f"eval env has {env.n_envs} envs, need {n_episodes}")
     worker = ActorWorker(env, policy, seed=seed, epsilon=0.0, greedy_graph=greedy_graph)
+    graphs = GraphStats(env, worker.M)
     returns: dict[int, float] = {}
     lengths: dict[int, int] = {}
     metrics: dict[int, dict[str, float]] = {}  # env-reported, e.g. SMAC/SMAX battle_won
     order = []
     while len(returns) < n_episodes:
-        for ep in _tagged(worker):
+        counting = np.array([i not in returns for i in range(worker.B)])
+        positions = graphs.positions()
+        t_before = worker.t.copy()
+        tagged = _tagged(worker)
+        graphs.add(worker.buf["adjacency"][np.arange(worker.B), t_before], positions, counting)
+        for ep in tagged:
             env_i, rec = ep
             if env_i not in returns:
                 returns[env_i], lengths[env_i] = rec.episode_return, rec.env_steps
@@ -219,11 +225,59 @@ def evaluate_policy(
         "test_return_std": float(vals.std()),
         "test_length_mean": float(lens.mean()),
     }
+    out.update(graphs.summary())
     for k in sorted({k for i in first for k in metrics[i]}):
         v = np.array([metrics[i].get(k, np.nan) for i in first], dtype=float)
         if np.isfinite(v).any():
             out[f"test_{k}_mean"] = float(np.nanmean(v))  # battle_won: the win rate
     return out
+
+
+class GraphStats:
+    """What the evaluation's graphs look like: the share of factors of each order (1 ..
+    4) and, on grid envs (``env.agent_positions``), the mean Chebyshev distance in cells
+    between the agents of a factor of order >= 2 (mean over its pairs)."""
+
+    def __init__(self, env, n_factors: int):
+        self.env, self.M = env, n_factors
+        self.orders = np.zeros(5, dtype=np.int64)
+        self.dist_sum, self.dist_n = 0.0, 0
+
+    def positions(self) -> np.ndarray | None:
+        pos = getattr(self.env, "agent_positions", None)
+        return None if pos is None else np.asarray(pos)
+
+    def add(self, adjacency: np.ndarray, positions: np.ndarray | None, rows: np.ndarray):
+        """adjacency bool [B, N, M] of one step, positions int [B, N, 2] (or None), rows
+        bool [B]: the envs that count."""
+        if self.M == 0 or not rows.any():
+            return
+        adj = adjacency[rows]
+        order = adj.sum(1)  # [b, M]
+        self.orders += np.bincount(order.ravel(), minlength=5)[:5]
+        if positions is None:
+            return
+        pos = positions[rows]  # [b, N, 2]
+        cheb = np.abs(pos[:, :, None, :] - pos[:, None, :, :]).max(-1)  # [b, N, N]
+        pair = adj[:, :, None, :] & adj[:, None, :, :]  # [b, N, N, M]: i, j both in j's
+        pair_sum = (cheb[..., None] * pair).sum((1, 2)) / 2  # [b, M]
+        n_pairs = order * (order - 1) / 2
+        ok = n_pairs > 0
+        self.dist_sum += float((pair_sum[ok] / n_pairs[ok]).sum())
+        self.dist_n += int(ok.sum())
+
+    def summary(self) -> dict[str, float]:
+        total = int(self.orders[1:].sum())
+        if total == 0:
+            return {}
+        out = {
+            f"test_factor_order_{d}": float(self.orders[d] / total)
+            for d in range(1, 5)
+            if self.orders[d] or d <= 3
+        }
+        if self.dist_n:
+            out["test_factor_distance"] = self.dist_sum / self.dist_n
+        return out
 
 
 def _tagged(worker: ActorWorker):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from actors.sync import episode_bytes
@@ -113,3 +114,33 @@ def test_unstaggered_envs_end_together_at_the_time_limit():
     for _ in range(11):
         assert all(ep.terminated for ep in worker.step())
     assert all(not ep.terminated for ep in worker.step())
+
+
+def test_graph_stats_count_orders_and_the_distance_inside_factors():
+    from ddfg.rollout import GraphStats
+
+    class Grid:  # positions only
+        agent_positions = None
+
+    stats = GraphStats(Grid(), n_factors=2)
+    adj = np.zeros((2, 3, 2), dtype=bool)
+    adj[0, [0, 1, 2], 0] = True  # env 0: factor 0 = {0, 1, 2}, factor 1 = {1}
+    adj[0, 1, 1] = True
+    adj[1, [0, 1], :] = True  # env 1 does not count
+    pos = np.array([[[0, 0], [0, 3], [2, 1]], [[0, 0], [9, 9], [5, 5]]])
+    stats.add(adj, pos, np.array([True, False]))
+    got = stats.summary()
+    assert got["test_factor_order_1"] == 0.5 and got["test_factor_order_3"] == 0.5
+    assert got["test_factor_order_2"] == 0.0
+    assert got["test_factor_distance"] == pytest.approx((3 + 2 + 2) / 3)  # Chebyshev pairs
+
+
+def test_evaluation_reports_its_graphs():
+    cfg = C.load_config(
+        None, ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=10"]
+    )
+    algo = build(cfg, env_spec(cfg))
+    res = evaluate_policy(make_batch_env(cfg.env, 2, 0), algo.make_policy(), 2)
+    shares = [res[f"test_factor_order_{d}"] for d in (1, 2, 3)]
+    assert sum(shares) == pytest.approx(1.0) and shares[2] > 0
+    assert 0 < res["test_factor_distance"] <= 4  # cells on a 5 x 5 grid

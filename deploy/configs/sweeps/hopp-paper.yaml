@@ -16,6 +16,7 @@ axes:
     dcg: [algo.name=dcg]
     sopcg: [algo.name=sopcg]
     casec: [algo.name=casec]
+    rmappo: [algo.name=rmappo]
   setting:
     p0: [env.penalty=0, env.time_penalty=0]
     p05: [env.penalty=-0.5, env.time_penalty=0]

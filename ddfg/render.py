@@ -75,9 +75,16 @@ def record_episode(env, policy, *, seed: int = 0, greedy_graph: bool = True) -> 
 
 
 def draw(
-    frames: list[Frame], out: str | Path, *, grid_size: int, fps: int = 4, dpi: int = 80
+    frames: list[Frame],
+    out: str | Path,
+    *,
+    grid_size: int,
+    fps: int = 4,
+    dpi: int = 80,
+    episode_steps: int | None = None,
 ) -> Path:
-    """Write the animation (``.gif`` with pillow; ``.mp4`` needs ffmpeg) -> its path."""
+    """Write the animation (``.gif`` with pillow; ``.mp4`` needs ffmpeg) -> its path.
+    ``episode_steps``: the whole episode's length when ``frames`` are its first steps."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -136,7 +143,7 @@ def draw(
         caps, fails = f.captures, f.fails
         orders = np.bincount(f.adjacency.sum(0), minlength=4)[1:]
         ax.set_title(
-            f"step {i + 1}/{len(frames)}  return {total[i]:.1f}\n"
+            f"step {i + 1}/{episode_steps or len(frames)}  return {total[i]:.1f}\n"
             f"captures {caps}  failed catches {fails}  factors by order "
             f"{'/'.join(str(int(c)) for c in orders)}",
             fontsize=9,

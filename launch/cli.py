@@ -227,7 +227,9 @@ def cmd_render(args) -> int:
         make_batch_env(cfg.env, 1, args.seed), algo.make_policy(), seed=args.seed
     )
     shown = frames[: args.frames] if args.frames else frames
-    out = draw(shown, args.out, grid_size=cfg.env.grid_size, fps=args.fps)
+    out = draw(
+        shown, args.out, grid_size=cfg.env.grid_size, fps=args.fps, episode_steps=len(frames)
+    )
     caps = sum(f.captures for f in frames)
     fails = sum(f.fails for f in frames)
     ret = sum(f.reward for f in frames)

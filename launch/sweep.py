@@ -109,8 +109,13 @@ def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
         max_parallel=int(data.get("max_parallel", 1)),
         out=Path(out) if out else Path("runs") / "sweeps" / name,
     )
-    for r in runs:  # every run's config must load (names the bad key before any start)
-        r.total_env_steps = C.load_config(sweep.config, r.overrides).run.total_env_steps
+    budgets: dict[tuple[str, ...], int] = {}
+    for r in runs:  # every run's config must load (names the bad key before any start);
+        # the seed changes no key's validity: one load per grid point
+        point = tuple(o for o in r.overrides if not o.startswith("run.seed="))
+        if point not in budgets:
+            budgets[point] = C.load_config(sweep.config, r.overrides).run.total_env_steps
+        r.total_env_steps = budgets[point]
     return sweep
 
 

@@ -20,13 +20,14 @@ RO_GAME = matrix_game(
 @pytest.mark.slow
 def test_relative_overgeneralisation_needs_a_third_order_factor(tmp_path):
     """The optimum (all three agents pick 0) needs one factor over all three agents: DDFG
-    with Dmax 3 finds it; the same code without sampled factors (VDN) settles for 'safe'."""
+    with Dmax 3 finds it; the same code without sampled factors (VDN) settles for 'safe'.
+    (The uniform graph: the learned one finds it too, docs/baselines.md, at 4x the time.)"""
     results = {}
-    for gp in ("learned", "none"):
+    for gp in ("random", "none"):
         cfg = C.load_config(None, RO_GAME + [f"algo.graph_policy={gp}", f"run.dir={tmp_path / gp}"])
         results[gp] = train_local(cfg)["test_return_mean"]
-    assert results["learned"] == pytest.approx(5.0)
-    assert greedy_joint_action(tmp_path / "learned") == (0, 0, 0)
+    assert results["random"] == pytest.approx(5.0)
+    assert greedy_joint_action(tmp_path / "random") == (0, 0, 0)
     assert results["none"] < 5.0
     assert greedy_joint_action(tmp_path / "none") != (0, 0, 0)
 

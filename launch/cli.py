@@ -255,6 +255,7 @@ def cmd_sweep(args) -> int:
         max_parallel=args.max_parallel,
         ray_address=args.ray_address,
         listen_host=args.listen_host,
+        port_base=args.port_base,
     )
     failed = [n for n, r in result.items() if r.startswith("failed")]
     print(
@@ -380,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--ray-address", default=None, help="run each run as a task on this cluster")
     sw.add_argument(
         "--listen-host", default="127.0.0.1", help="learners' listen host (0.0.0.0: multi-node)"
+    )
+    sw.add_argument(
+        "--port-base", type=int, default=7700, help="run slot k listens on port-base + k"
     )
     sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser(

@@ -142,6 +142,7 @@ def _command(
     resume: bool,
     ray_address: str | None = None,
     host: str = "127.0.0.1",
+    port_base: int = LISTEN_BASE,
 ) -> list[str]:
     """The ``ddfg train`` arguments of one run (after ``python -m launch.cli``)."""
     cmd = ["train"]
@@ -152,8 +153,8 @@ def _command(
     if ray_address:
         cmd += ["--ray-address", ray_address, "run.mode=ray"]
     ports = [  # first: the sweep's own overrides may set them otherwise (metrics.port=0)
-        f"transport.listen=tcp/{host}:{LISTEN_BASE + slot}",
-        f"metrics.port={METRICS_BASE + slot}",
+        f"transport.listen=tcp/{host}:{port_base + slot}",
+        f"metrics.port={port_base - LISTEN_BASE + METRICS_BASE + slot}",
     ]
     return cmd + [*ports, *run.overrides, f"run.dir={sweep.out / run.name}", "run.progress=false"]
 
@@ -181,10 +182,12 @@ def run_sweep(
     poll_s: float = 1.0,
     ray_address: str | None = None,
     listen_host: str = "127.0.0.1",
+    port_base: int = LISTEN_BASE,
 ) -> dict:
     """Run the sweep's runs that are not done, at most ``max_parallel`` at once (on this
     machine, or as Ray tasks with ``ray_address``); returns {run name: "skipped" | "done"
-    | "failed (rc N)"} and prints one line per event."""
+    | "failed (rc N)"} and prints one line per event. Run ``slot`` (0 .. K-1) listens on
+    ``port_base + slot`` and serves metrics ``METRICS_BASE - LISTEN_BASE`` above it."""
     k = max(1, int(max_parallel or sweep.max_parallel))
     sweep.out = sweep.out.resolve()
     sweep.out.mkdir(parents=True, exist_ok=True)
@@ -204,7 +207,7 @@ def run_sweep(
             for slot in range(k):
                 if slot not in running and todo:
                     r, resume = todo.pop(0)
-                    args = _command(sweep, r, slot, resume, ray_address, listen_host)
+                    args = _command(sweep, r, slot, resume, ray_address, listen_host, port_base)
                     running[slot] = (r, pool.start(args, str(sweep.out / f"{r.name}.log"), cwd))
                     how = "resumed" if resume else "started"
                     print(f"sweep {sweep.name}: {r.name} {how}", flush=True)

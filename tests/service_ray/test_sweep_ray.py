@@ -12,7 +12,14 @@ import yaml
 pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]')")
 
 from ddfg.records import read_jsonl  # noqa: E402
-from tests.service_ray.raytools import ROOT, TINY, RayEnv, RayHead, wait_until  # noqa: E402
+from tests.service_ray.raytools import (  # noqa: E402
+    ROOT,
+    TINY,
+    RayEnv,
+    RayHead,
+    free_port,
+    wait_until,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -39,7 +46,7 @@ def test_a_sweep_runs_as_ray_tasks_on_a_cluster(tmp_path):
         path.write_text(yaml.safe_dump(sweep, sort_keys=False))
         out = tmp_path / "runs"
         cmd = [sys.executable, "-m", "launch.cli", "sweep", "--config", str(path)]
-        cmd += ["--out", str(out), "--ray-address", head.address]
+        cmd += ["--out", str(out), "--ray-address", head.address, "--port-base", str(free_port())]
         p = subprocess.run(cmd, env=renv.env, cwd=ROOT, capture_output=True, text=True, timeout=300)
         logs = {
             n: (out / f"{n}.log").read_text()[-3000:]

@@ -222,10 +222,6 @@ def settings_class(section: str, name: str) -> type[Settings]:
         ) from None
 
 
-def algo_settings(name: str) -> type[AlgoConfig]:
-    return settings_class("algo", name)
-
-
 def default_settings(section: str) -> Settings:
     """default.yaml's choice for an owned section with its settings' defaults."""
     name = str(_read_yaml(CONFIG_DIR / "default.yaml").get(section, {}).get("name"))

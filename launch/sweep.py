@@ -159,20 +159,24 @@ def _command(
     return cmd + [*ports, *run.overrides, f"run.dir={sweep.out / run.name}", "run.progress=false"]
 
 
-def _train_process(args: list[str], log_path: str, cwd: str) -> int:
-    """``python -m launch.cli <args>`` to the end, output appended to ``log_path``; a Ray
-    task's body too (a cancelled task stops its run, which checkpoints on SIGTERM)."""
+def _spawn(args: list[str], log_path: str, cwd: str) -> subprocess.Popen:
+    """``python -m launch.cli <args>``, its output appended to ``log_path``."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with open(log_path, "ab") as log:
-        p = subprocess.Popen(
-            [sys.executable, "-m", "launch.cli", *args], stdout=log, stderr=log, cwd=cwd, env=env
-        )
-        try:
-            return p.wait()
-        except BaseException:
-            p.terminate()
-            p.wait(timeout=120)
-            raise
+        cmd = [sys.executable, "-m", "launch.cli", *args]
+        return subprocess.Popen(cmd, stdout=log, stderr=log, cwd=cwd, env=env)
+
+
+def _train_process(args: list[str], log_path: str, cwd: str) -> int:
+    """A Ray task's body: ``_spawn`` to the end (a cancelled task stops its run, which
+    checkpoints on SIGTERM)."""
+    p = _spawn(args, log_path, cwd)
+    try:
+        return p.wait()
+    except BaseException:
+        p.terminate()
+        p.wait(timeout=120)
+        raise
 
 
 def run_sweep(
@@ -228,12 +232,7 @@ class _ProcessPool:
     """Runs as child processes of this one."""
 
     def start(self, args: list[str], log: str, cwd: str) -> subprocess.Popen:
-        f = open(log, "ab")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        cmd = [sys.executable, "-m", "launch.cli", *args]
-        p = subprocess.Popen(cmd, stdout=f, stderr=f, cwd=cwd, env=env)
-        f.close()
-        return p
+        return _spawn(args, log, cwd)
 
     def poll(self, p: subprocess.Popen) -> int | None:
         return p.poll()

@@ -59,7 +59,11 @@ class ActorService:
         incarnation: int,
         transport,
         stop: threading.Event | None = None,
+        *,
+        flow_control: bool = True,
     ):
+        """``flow_control``: pause while ahead of our share of what the learner used (off
+        in local mode, where the learner takes every episode between two steps)."""
         from ddfg.algos import build
         from ddfg.envs.registry import env_spec
         from ddfg.rollout import make_actor
@@ -70,8 +74,11 @@ class ActorService:
         self._wake = threading.Event()  # set by new weights (and stop) to end a pause
         self.run = cfg.run.id
         self.sender = f"actor/{actor_id}"
-        # inference-only: the algorithm object is built once to make its policy
-        policy = build(cfg, env_spec(cfg)).make_policy()
+        self.flow_control = flow_control
+        # inference-only: the algorithm object is built once to make its policy; its random
+        # init is replaced by the learner's weights, so it leaves the global RNG alone
+        with torch.random.fork_rng():
+            policy = build(cfg, env_spec(cfg)).make_policy()
         self.worker = make_actor(cfg, policy, actor_id=actor_id, incarnation=incarnation)
         self.expected = expected_shapes(policy)
         self._latest: bytes | None = None
@@ -94,6 +101,10 @@ class ActorService:
         self._learner_runs: set[str] = set()  # runs with a learner reachable from here
         self._returns: list[float] = []  # the last 20 episode returns (stats)
         self._t0, self._steps0 = time.monotonic(), 0
+        self._handles: list = []
+        self._started = False
+        self._last_stats = float("-inf")
+        self._key = keys.episodes(self.run, actor_id)
 
     def _on_weights(self, key: str, data: bytes) -> None:
         with self._lock:  # keep only the newest; decoding happens between steps
@@ -259,50 +270,69 @@ class ActorService:
         return t.connect or t.listen or "(no endpoint)"
 
     def serve(self) -> None:
-        t, w = self.transport, self.worker
-        handles = [
+        """Act until the learner says stop (or ``stop`` is set)."""
+        try:
+            self.start()
+            while not self.stop.is_set():
+                self.poll()
+        finally:
+            self.finish()
+
+    def start(self) -> None:
+        """Our liveliness token and subscriptions, then the learner's current weights
+        (waiting for a learner up to ``transport.connect_deadline_s``)."""
+        t = self.transport
+        self._handles += [
             t.liveliness_token(keys.alive(self.run, "actor", self.actor_id)),
             t.subscribe(keys.weights(self.run), self._on_weights),
             t.subscribe(keys.control(self.run), self._on_control),
             t.subscribe(keys.status(self.run), self._on_control),
             t.watch_liveliness(keys.alive_all(self.run), self._on_alive),
         ]
-        started = False
+        self.pull_initial_weights(self.cfg.transport.connect_deadline_s)
+        self._started = not self.stop.is_set()
+        # stats at once: they carry the version of the initial weights
+        self._last_stats, self._t0 = float("-inf"), time.monotonic()
+        self._steps0 = self.worker.env_steps
+
+    def poll(self) -> None:
+        """One pass: apply weights published since the last pass, then one step of every
+        env (streaming the episodes it finishes), unless paused: the learner is gone, or
+        flow control says we are ahead (then wait briefly for new weights)."""
+        w = self.worker
+        if self._learner_joined.is_set():
+            self._learner_joined.clear()
+            self._resync()
+        with self._lock:
+            data, self._latest = self._latest, None
+        if data is not None:
+            self._apply_published(data)
+        if self.learner_alive is False or (self.flow_control and self.ahead()):
+            # paused: until new weights arrive, or the next check of the learner's progress
+            self._wake.wait(0.05)
+            self._wake.clear()
+        else:
+            for rec in w.step():
+                self.transport.put(self._key, episode_bytes(rec, self.run, self.sender), block=True)
+                self.sent_steps += rec.env_steps
+                self._returns = (self._returns + [rec.episode_return])[-20:]
+        if time.monotonic() - self._last_stats >= 2.0:
+            self._put_stats()
+            self._last_stats = time.monotonic()
+
+    def finish(self) -> None:
+        """A last stats report (what this actor ended with), then close what we opened."""
         try:
-            self.pull_initial_weights(self.cfg.transport.connect_deadline_s)
-            started = not self.stop.is_set()
-            key = keys.episodes(self.run, self.actor_id)
-            # stats at once: they carry the version of the initial weights
-            last_stats, self._t0, self._steps0 = float("-inf"), time.monotonic(), w.env_steps
-            while not self.stop.is_set():
-                if self._learner_joined.is_set():
-                    self._learner_joined.clear()
-                    self._resync()
-                with self._lock:
-                    data, self._latest = self._latest, None
-                if data is not None:
-                    self._apply_published(data)
-                if self.learner_alive is False or self.ahead():
-                    # paused (the learner is gone, or we are ahead): until new weights
-                    # arrive, or the next check of the learner's progress
-                    self._wake.wait(0.05)
-                    self._wake.clear()
-                else:
-                    for rec in w.step():
-                        t.put(key, episode_bytes(rec, self.run, self.sender), block=True)
-                        self.sent_steps += rec.env_steps
-                        self._returns = (self._returns + [rec.episode_return])[-20:]
-                if time.monotonic() - last_stats >= 2.0:
-                    self._put_stats()
-                    last_stats = time.monotonic()
-        finally:
-            if started:  # a last report: what this actor ended with
+            if self._started:
                 try:
                     self._put_stats()
                 except Exception as e:
                     log.debug("final stats put failed: %s", e)
-            for h in handles:
+        finally:
+            self._started = False
+            for h in self._handles:
                 h.close()
+            self._handles = []
 
     def _put_stats(self) -> None:
         w = self.worker

@@ -218,7 +218,10 @@ def check_port_free(endpoint: str | None) -> None:
 
 
 def metrics_addr(cfg: C.Config) -> str:
-    """Where the learner's /metrics listens: loopback unless the learner listens beyond it."""
+    """Where the learner's /metrics listens: loopback unless the learner listens beyond it
+    (local mode listens nowhere)."""
+    if cfg.run.mode == "local":
+        return "127.0.0.1"
     listen = cfg.transport.listen or ""
     return "127.0.0.1" if ("127.0.0.1" in listen or "localhost" in listen) else "0.0.0.0"
 
@@ -227,6 +230,11 @@ def check_ports(cfg: C.Config) -> None:
     """The learner's ports (``transport.listen``, ``metrics.port``) are free, or a clear
     ConfigError naming the one that is not: before anything starts, not after a timeout."""
     check_port_free(cfg.transport.listen)
+    check_metrics_port(cfg)
+
+
+def check_metrics_port(cfg: C.Config) -> None:
+    """``metrics.port`` (0: none) is free, or a ConfigError naming it."""
     port = cfg.metrics.port
     if port:
         e = _bindable(metrics_addr(cfg), port)

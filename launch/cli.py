@@ -55,10 +55,10 @@ def _fail(e: Exception) -> int:
 
 
 def _check_learner_ports(cfg: C.Config) -> None:
-    from ddfg.lifecycle import check_ports
+    from ddfg.lifecycle import check_metrics_port, check_ports
 
-    if cfg.run.mode != "local":
-        check_ports(cfg)
+    # local mode serves /metrics too, but listens on no transport endpoint
+    (check_metrics_port if cfg.run.mode == "local" else check_ports)(cfg)
 
 
 def cmd_train(args) -> int:

@@ -1,24 +1,18 @@
-"""Run directories and the local (single-process) training loop.
-
-Local mode wires one ``ActorWorker`` and one ``Learner`` through ``LocalChannel``, a seam
-shaped like the transport the distributed service uses (episodes go one way, weights the
-other), so the objects that the service spreads over processes are the ones tested here.
-"""
+"""Run directories and local (single-process) mode: the learner and actor services of the
+distributed run on an in-process transport, polled in turn on one thread."""
 
 from __future__ import annotations
 
-import collections
 import time
 from pathlib import Path
 
 import torch
 import yaml
 
-from actors.sync import apply_weights, decode_weights, episode_bytes, expected_shapes
 from ddfg import config as C
 from ddfg.envs.registry import env_spec, make_batch_env
-from ddfg.rollout import make_actor
-from learner.loop import EVAL_SEED_OFFSET, LearnerLoop, check_checkpoint_config  # noqa: F401
+from learner.loop import EVAL_SEED_OFFSET, check_checkpoint_config  # noqa: F401
+from protocol.transport import InProcessHub, InProcessTransport
 
 
 class RunDirError(ValueError):
@@ -66,25 +60,6 @@ def prepare_run(cfg: C.Config, *, resume: bool, config_file=None, overrides=None
     return new
 
 
-class LocalChannel:
-    """In-process stand-in for the transport: encoded episodes one way, encoded weights the
-    other, so local mode exercises the same codec and validation as the service."""
-
-    def __init__(self):
-        self.episodes: collections.deque[bytes] = collections.deque()
-        self.weights: bytes | None = None
-
-    def put_episode(self, data: bytes) -> None:
-        self.episodes.append(data)
-
-    def drain(self):
-        while self.episodes:
-            yield self.episodes.popleft()
-
-    def publish_weights(self, data: bytes) -> None:
-        self.weights = data
-
-
 def train_local(
     cfg: C.Config,
     *,
@@ -95,53 +70,47 @@ def train_local(
     prepared: bool = False,
 ) -> dict:
     """Train in one process until ``run.total_env_steps``; returns the last eval record.
-    ``prepared``: the caller already ran ``prepare_run`` (the CLI does)."""
+    ``prepared``: the caller already ran ``prepare_run`` (the CLI does).
+
+    The learner and one actor are the services of processes mode (``LearnerService``,
+    ``ActorService``) on an in-process transport, polled in turn on this thread: between
+    two steps of the actor's envs the learner takes every episode, trains as the
+    update-to-data ratio allows and publishes its weights, which the actor applies before
+    its next step. So a seed fixes the run, and the codec, validation, flow of weights,
+    liveliness and status are the ones the distributed service runs."""
+    from actors.service import ActorService
+    from learner.service import LearnerService
+
     if not prepared:
         cfg = prepare_run(cfg, resume=resume, config_file=config_file, overrides=overrides)
     torch.set_num_threads(cfg.run.torch_threads)
-    channel = LocalChannel()
-    loop = LearnerLoop(cfg, env_spec(cfg), resume=resume, publish=channel.publish_weights)
-    incarnation = int(loop.extra_state.get("actor_incarnation", -1)) + 1
-    actor = make_actor(cfg, loop.learner.algo.make_policy(), actor_id=0, incarnation=incarnation)
-    expected = expected_shapes(actor.policy)
-    apply_weights(actor, decode_weights(loop.latest_weights, cfg.run.id, expected))
-    sender = "actor/0"
-    from launch.processes import progress_line
+    from launch.processes import close_line, progress_line
 
-    bar = progress_line(cfg, loop.learner.env_steps, actors=1)
-    t0 = last_report = time.perf_counter()
-    extra = {"actor_incarnation": incarnation}
-    try:
-        while True:
-            loop.maybe_eval()
-            if bar is not None and time.perf_counter() - last_report >= 0.5:
-                last_report = time.perf_counter()
-                lr = loop.learner
-                bar.update(
-                    {
-                        "env_steps": lr.env_steps,
-                        "actors_alive": 1,
-                        "test_return": loop.last_eval.get("test_return_mean"),
-                        "policy_lag": 0,
-                    }
-                )  # (one process: acts on the latest weights)
-            if loop.done() or (max_wall_s is not None and time.perf_counter() - t0 > max_wall_s):
-                break
-            for rec in actor.step():
-                channel.put_episode(episode_bytes(rec, cfg.run.id, sender))
-            for data in channel.drain():
-                loop.ingest.accept(data)
-            loop.train()
-            if channel.weights is not None:
-                apply_weights(actor, decode_weights(channel.weights, cfg.run.id, expected))
-                channel.weights = None
-            loop.maybe_checkpoint(extra)
-    finally:
-        # Ctrl-C or an error: still leave a loadable checkpoint and the curve so far.
-        loop.close(extra)
-        from launch.processes import close_line
-
-        close_line(bar, cfg)
+    hub = InProcessHub()  # this run's own: never shared with another run in this process
+    bar = None
+    with InProcessTransport(hub) as lt, InProcessTransport(hub) as at:
+        learner = LearnerService(cfg, resume=resume, transport=lt)
+        loop = learner.loop
+        incarnation = int(loop.extra_state.get("actor_incarnation", -1)) + 1
+        loop.extra_state = {**loop.extra_state, "actor_incarnation": incarnation}
+        bar = progress_line(cfg, loop.learner.env_steps, actors=1)
+        learner.progress = bar.update if bar is not None else None
+        actor = ActorService(cfg, 0, incarnation, at, flow_control=False)
+        t0 = time.perf_counter()
+        try:
+            learner.start()
+            actor.start()
+            while learner.poll(timeout_s=0) and not actor.stop.is_set():
+                if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s:
+                    break
+                actor.poll()
+        finally:
+            # Ctrl-C or an error: still leave a loadable checkpoint and the curve so far.
+            try:
+                actor.finish()
+            finally:
+                learner.finish()
+                close_line(bar, cfg)
     return loop.last_eval
 
 

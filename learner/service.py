@@ -76,6 +76,7 @@ class LearnerService:
         self.queue: queue.Queue[bytes] = queue.Queue(maxsize=QUEUE_EPISODES)
         self.actors: set[str] = set()
         self._lock = threading.Lock()
+        self._http, self._handles, self._serving, self._last_status = None, [], False, 0.0
         from ddfg.envs.registry import env_spec
 
         rp = cfg.replay
@@ -133,51 +134,71 @@ class LearnerService:
     # --- main loop ---
 
     def serve(self) -> dict:
-        cfg, t = self.cfg, self.transport
-        http, handles, serving = None, [], False
+        """Serve until the budget is spent or ``stop`` is set; returns the last eval record."""
         try:
-            if cfg.metrics.port:
-                http = self.metrics.serve(cfg.metrics.port, addr=metrics_addr(cfg))
-            handles += [
-                t.declare_queryable(
-                    keys.weights_latest(self.run), lambda: self.loop.latest_weights
-                ),
-                t.subscribe(keys.episodes_all(self.run), self._on_episode),
-                t.watch_liveliness(keys.alive_all(self.run), self._on_alive),
-                t.liveliness_token(keys.alive(self.run, "learner", "0")),
-            ]
-            serving = True
-            # announce the starting weights (actors that are already waiting get them at once)
-            self._publish(self.loop.latest_weights)
-            last_status = 0.0
-            while not self.stop.is_set():
-                self.loop.maybe_eval()
-                if self.loop.done():
-                    break
-                try:
-                    data = self.queue.get(timeout=0.05)
-                except queue.Empty:
-                    data = None
-                if data is not None:
-                    self.loop.ingest.accept(data)
-                    self.loop.train()
-                self.loop.maybe_checkpoint()
-                now = time.monotonic()
-                if now - last_status >= 1.0:
-                    last_status = now
-                    self._status("running")
-                    if self.progress is not None:
-                        self.progress(self.progress_report())
+            self.start()
+            while not self.stop.is_set() and self.poll():
+                pass
         finally:
+            self.finish()
+        return self.loop.last_eval
+
+    def start(self) -> None:
+        """Metrics endpoint, subscriptions, the weights queryable and our liveliness token;
+        then announce the starting weights (actors already waiting get them at once)."""
+        cfg, t = self.cfg, self.transport
+        if cfg.metrics.port:
+            self._http = self.metrics.serve(cfg.metrics.port, addr=metrics_addr(cfg))
+        self._handles += [
+            t.declare_queryable(keys.weights_latest(self.run), lambda: self.loop.latest_weights),
+            t.subscribe(keys.episodes_all(self.run), self._on_episode),
+            t.watch_liveliness(keys.alive_all(self.run), self._on_alive),
+            t.liveliness_token(keys.alive(self.run, "learner", "0")),
+        ]
+        self._serving = True
+        self._publish(self.loop.latest_weights)
+
+    def poll(self, timeout_s: float = 0.05) -> bool:
+        """One pass of the loop: take the queued episodes (waiting up to ``timeout_s`` for
+        the first) until the budget is reached, train as the update-to-data ratio allows,
+        checkpoint, evaluate when due, report status. False once the budget is spent."""
+        try:
+            data = self.queue.get(timeout=timeout_s) if timeout_s > 0 else self.queue.get_nowait()
+        except queue.Empty:
+            data = None
+        while data is not None:
+            self.loop.ingest.accept(data)
+            if self.loop.done():
+                break  # the budget is spent: what is still queued is surplus
+            try:
+                data = self.queue.get_nowait()
+            except queue.Empty:
+                data = None
+        self.loop.train()
+        self.loop.maybe_checkpoint()
+        self.loop.maybe_eval()
+        now = time.monotonic()
+        if now - self._last_status >= 1.0:
+            self._last_status = now
+            self._status("running")
+            if self.progress is not None:
+                self.progress(self.progress_report())
+        return not self.loop.done()
+
+    def finish(self) -> None:
+        """Say how the run ends (stopping, or interrupted: actors wait for a learner to come
+        back), then checkpoint, final record and curve, and close everything opened."""
+        t = self.transport
+        try:
             # (no session, no goodbye: a put would retry opening it for the whole deadline)
-            if serving and not (self.loop.done() or self.stop_actors_on_interrupt):
-                self._status("interrupted")  # actors wait for a learner to come back
+            if self._serving and not (self.loop.done() or self.stop_actors_on_interrupt):
+                self._status("interrupted")
                 log.info(
                     "interrupted at env_steps=%d version=%d: actors pause until a learner is back",
                     self.loop.learner.env_steps,
                     self.loop.learner.version,
                 )
-            elif serving:  # the run is over: every actor stops
+            elif self._serving:  # the run is over: every actor stops
                 self._status("stopping")
                 try:
                     t.put(
@@ -187,13 +208,18 @@ class LearnerService:
                     )
                 except Exception as e:  # the transport may already be gone
                     log.warning("could not broadcast stop: %s", e)
-            self.loop.close()
-            for h in handles:
-                h.close()
-            if http is not None:
-                http[0].shutdown()
-                http[0].server_close()
-        return self.loop.last_eval
+        finally:
+            self._serving = False
+            try:
+                self.loop.close()
+            finally:
+                for h in self._handles:
+                    h.close()
+                self._handles = []
+                if self._http is not None:
+                    self._http[0].shutdown()
+                    self._http[0].server_close()
+                    self._http = None
 
     def progress_report(self) -> dict:
         """Counters, the last test return (None before the first evaluation), actors

@@ -104,3 +104,58 @@ def test_checkpoint_of_another_config_is_refused(tmp_path):
     with pytest.raises(CheckpointError, match="algo.max_order"):
         check_checkpoint_config(state, cfg, Path("x.pt"))
     del torch
+
+
+@pytest.mark.slow
+def test_local_run_is_the_service_and_serves_its_metrics(tmp_path):
+    """Local mode runs the learner and actor services in one process: while it trains,
+    /metrics shows the one actor alive (its liveliness token), its episodes and stats, and
+    the learner's updates, as processes mode does."""
+    from tests.protocol.helpers import free_port
+    from tests.service.helpers import Scraper
+
+    port, run = free_port(), tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "launch.cli", "train", *SMALL, f"run.dir={run}"]
+        + [f"metrics.port={port}", "run.total_env_steps=3000"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    scraper = Scraper(port, every_s=0.2)
+    try:
+        _, err = p.communicate(timeout=300)
+    finally:
+        scraper.close()
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err
+
+    def serving(m: dict) -> bool:
+        return (
+            m.get("ddfg_actors_alive") == 1
+            and m.get("ddfg_actor_episodes_total{actor=0}", 0) > 0
+            and m.get("ddfg_learner_updates_total", 0) > 0
+        )
+
+    assert any(serving(m) for _, m in scraper.samples), (
+        f"/metrics never showed the actor and updates ({len(scraper.samples)} scrapes): "
+        f"{scraper.last}"
+    )
+    assert read_jsonl(run / "metrics.jsonl")[-1]["env_steps"] >= 3000
+
+
+def test_local_run_refuses_a_taken_metrics_port_before_making_the_run(tmp_path):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        p = ddfg(
+            "train", *SMALL, f"run.dir={tmp_path / 'run'}", f"metrics.port={port}", check=False
+        )
+    assert p.returncode != 0
+    assert f"metrics.port {port}" in p.stderr
+    assert not (tmp_path / "run").exists()

@@ -126,25 +126,17 @@ def _dec_array(v: Any, where: str) -> np.ndarray:
     return np.frombuffer(data, dtype=dt).astype(np.dtype(dtype), copy=True).reshape(tuple(shape))
 
 
+_SCALARS = {"int": int, "float": float, "bool": bool, "str": str}
+
+
 def _dec_value(wire: str, v: Any, where: str, choices: tuple[str, ...] | None) -> Any:
-    if wire == "int":
-        if type(v) is not int:
-            raise ProtocolError(BAD_TYPE, f"{where}: expected int")
-        return v
-    if wire == "float":
-        if type(v) is not float:
-            raise ProtocolError(BAD_TYPE, f"{where}: expected float")
-        if not math.isfinite(v):
+    scalar = _SCALARS.get(wire)
+    if scalar is not None:
+        if type(v) is not scalar:  # exact: a bool is no int here, an int no float
+            raise ProtocolError(BAD_TYPE, f"{where}: expected {wire}")
+        if wire == "float" and not math.isfinite(v):
             raise ProtocolError(NON_FINITE, f"{where}: {v}")
-        return v
-    if wire == "bool":
-        if type(v) is not bool:
-            raise ProtocolError(BAD_TYPE, f"{where}: expected bool")
-        return v
-    if wire == "str":
-        if type(v) is not str:
-            raise ProtocolError(BAD_TYPE, f"{where}: expected str")
-        if choices is not None and v not in choices:
+        if wire == "str" and choices is not None and v not in choices:
             raise ProtocolError(BAD_TYPE, f"{where}: {v!r} not one of {choices}")
         return v
     if wire == "array":

@@ -73,6 +73,9 @@ class DDFGSettings(MaxPlusSettings):
     ppo_clip: float = 0.2
     ppo_epochs: int = 10
     entropy_coef: float = 0.01
+    graph_baseline: Literal["batch", "order"] = "batch"
+    """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
+    the factors of the same order (no preference for an order by its heads' scale)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -268,15 +271,30 @@ def v_loss(
     return masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), batch.mask.float())
 
 
-def factor_advantages(q_j: Tensor, v_j: Tensor, mask: Tensor, discount: float) -> Tensor:
+def factor_advantages(
+    q_j: Tensor, v_j: Tensor, mask: Tensor, discount: float, order: Tensor | None = None
+) -> Tensor:
     """Standardised per-factor GAE: q_j, v_j [B, T, M] (factor j's Q at the greedy joint
     action and its V), mask [B, T] -> advantages [B, T, M] with mean 0 and std 1 over
-    the valid steps (``discount`` = gamma * lambda)."""
+    the valid steps (``discount`` = gamma * lambda).
+
+    ``order`` [B, T, M] (each sampled factor's count of distinct agents): centre each
+    factor's GAE on the mean over the valid factors of its own order instead of the batch
+    mean (then scale by the std of the result). A factor's Q at the greedy joint action
+    differs by its order and its V does not follow, so with one baseline the update favours
+    the draws that repeat an agent for their order alone (scripts/graph_advantages.py)."""
     adv = gae(q_j - v_j, mask, discount)
     valid = mask.unsqueeze(-1).expand_as(adv)
-    mean = masked_mean(adv, valid)
-    std = (masked_mean((adv - mean).pow(2), valid)).sqrt()
-    return (adv - mean) / (std + 1e-8)
+    if order is None:
+        adv = adv - masked_mean(adv, valid)
+    else:
+        base, keep = torch.zeros_like(adv), valid > 0
+        for d in order[keep].unique().tolist():
+            sel = keep & (order == d)
+            base = torch.where(sel, adv[sel].mean(), base)
+        adv = adv - base
+    std = (masked_mean(adv.pow(2), valid)).sqrt()
+    return adv / (std + 1e-8)
 
 
 def graph_loss(
@@ -438,7 +456,8 @@ class DDFG(Algorithm):
             q_j = f.per_factor_at(self.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
             _, v_j = factor_v(vheads, h, groups, M, f.scale)
             q_j, v_j = (x.reshape(B, T1, M)[:, :T] for x in (q_j, v_j))
-            adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda)
+            order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
+            adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
             old = batch.graph_logp[:, :T]
             state = batch.state.reshape(B * T1, -1)
             alive = batch.alive.reshape(B * T1, N)

@@ -47,8 +47,11 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
     assert np.isfinite(last["grad_norm_q"])
 
 
-def test_graph_update_improves_the_ppo_objective():
-    cfg = C.load_config(None, TINY_HOPP + ["algo.lr_graph=0.001"])
+@pytest.mark.parametrize("baseline", ["batch", "order"])
+def test_graph_update_improves_the_ppo_objective(baseline):
+    cfg = C.load_config(
+        None, TINY_HOPP + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}"]
+    )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
     before = [p.detach().clone() for p in algo.net.graph.parameters()]

@@ -100,7 +100,7 @@ def train_local(
         try:
             learner.start()
             actor.start()
-            while learner.poll(timeout_s=0) and not actor.stop.is_set():
+            while learner.poll(timeout_s=0, drain=True) and not actor.stop.is_set():
                 if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s:
                     break
                 actor.poll()

@@ -158,32 +158,41 @@ class LearnerService:
         self._serving = True
         self._publish(self.loop.latest_weights)
 
-    def poll(self, timeout_s: float = 0.05) -> bool:
-        """One pass of the loop: take the queued episodes (waiting up to ``timeout_s`` for
-        the first) until the budget is reached, train as the update-to-data ratio allows,
-        checkpoint, evaluate when due, report status. False once the budget is spent."""
+    def poll(self, timeout_s: float = 0.05, *, drain: bool = False) -> bool:
+        """One pass of the loop: evaluate when due; unless the budget is spent, take one
+        queued episode (waiting up to ``timeout_s``), or with ``drain`` every queued one
+        until the budget is reached, then train as the update-to-data ratio allows;
+        checkpoint and report status. False once the budget is spent.
+
+        The service takes one episode a pass: evaluation (a thread) and the status are
+        looked at between rounds, not only after a burst of rounds. Local mode drains:
+        every episode of the actor's step is in the replay before its rounds."""
+        self.loop.maybe_eval()
+        if self.loop.done():
+            return False
         try:
             data = self.queue.get(timeout=timeout_s) if timeout_s > 0 else self.queue.get_nowait()
         except queue.Empty:
             data = None
+        took = data is not None
         while data is not None:
             self.loop.ingest.accept(data)
-            if self.loop.done():
-                break  # the budget is spent: what is still queued is surplus
+            if not drain or self.loop.done():
+                break  # (the budget is spent: what is still queued is surplus)
             try:
                 data = self.queue.get_nowait()
             except queue.Empty:
                 data = None
-        self.loop.train()
+        if took:
+            self.loop.train()
         self.loop.maybe_checkpoint()
-        self.loop.maybe_eval()
         now = time.monotonic()
         if now - self._last_status >= 1.0:
             self._last_status = now
             self._status("running")
             if self.progress is not None:
                 self.progress(self.progress_report())
-        return not self.loop.done()
+        return True
 
     def finish(self) -> None:
         """Say how the run ends (stopping, or interrupted: actors wait for a learner to come

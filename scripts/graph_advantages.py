@@ -23,7 +23,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from ddfg import config as C  # noqa: E402
-from ddfg.algos.ddfg import factor_advantages, factor_v  # noqa: E402
+from ddfg.algos.ddfg import factor_advantages  # noqa: E402
 from ddfg.algos.ops import gae  # noqa: E402
 from ddfg.envs.registry import env_spec  # noqa: E402
 from learner import checkpoint as ckpt  # noqa: E402
@@ -34,14 +34,10 @@ def advantages_by_order(algo, batch) -> dict[int, dict[str, float]]:
     """Per factor order d: its share of the valid factor samples and the means of q_j, v_j,
     the raw GAE and the standardised advantage over them."""
     a = algo.cfg.algo
-    B, T1, N = batch.obs.shape[:3]
-    T, M = T1 - 1, batch.adjacency.shape[-1]
+    T = batch.obs.shape[1] - 1
     mask = batch.mask.float()
+    _, q_j, v_j = algo.factor_values(batch)
     with torch.no_grad():
-        h, groups, f = algo._factors(algo.net.rnn, algo.net.heads, batch)
-        q_j = f.per_factor_at(algo.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
-        _, v_j = factor_v(algo.vheads, h, groups, M, f.scale)
-        q_j, v_j = (x.reshape(B, T1, M)[:, :T] for x in (q_j, v_j))
         raw = gae(q_j - v_j, mask, a.gamma * a.gae_lambda)
         adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda)
     order = batch.adjacency[:, :T].sum(-2)  # [B, T, M]: distinct agents per factor

@@ -440,6 +440,20 @@ class DDFG(Algorithm):
         q_nets = copy.deepcopy((self.net.rnn, self.net.heads, self.vheads))
         return lambda: self.graph_update(batch, q_nets=q_nets)
 
+    @torch.no_grad()
+    def factor_values(self, batch: Batch, q_nets=None) -> tuple[Tensor, Tensor, Tensor]:
+        """What the graph update scores the stored graphs with: (h [B*(T+1), N, H], q_j,
+        v_j [B, T, M]): each sampled factor's Q at the greedy joint action and its V.
+        ``q_nets``: (rnn, factor heads, V heads); default the live ones."""
+        rnn, heads, vheads = q_nets or (self.net.rnn, self.net.heads, self.vheads)
+        B, T1, N = batch.obs.shape[:3]
+        M = batch.adjacency.shape[-1]
+        h, groups, f = self._factors(rnn, heads, batch)
+        q_j = f.per_factor_at(self.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
+        _, v_j = factor_v(vheads, h, groups, M, f.scale)
+        q_j, v_j = (x.reshape(B, T1, M)[:, : T1 - 1] for x in (q_j, v_j))
+        return h, q_j, v_j
+
     def graph_update(self, batch: Batch, q_nets=None) -> dict[str, float]:
         """PPO on the exact set-probability ratio with standardised per-factor GAE.
         ``q_nets``: (rnn, factor heads, V heads) to compute the advantages with; default
@@ -447,15 +461,11 @@ class DDFG(Algorithm):
         if self.g_opt is None:
             return {}
         a = self.cfg.algo
-        rnn, heads, vheads = q_nets or (self.net.rnn, self.net.heads, self.vheads)
         B, T1, N = batch.obs.shape[:3]
         T, M = T1 - 1, batch.adjacency.shape[-1]
         mask = batch.mask.float()
+        h, q_j, v_j = self.factor_values(batch, q_nets)
         with torch.no_grad():
-            h, groups, f = self._factors(rnn, heads, batch)
-            q_j = f.per_factor_at(self.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
-            _, v_j = factor_v(vheads, h, groups, M, f.scale)
-            q_j, v_j = (x.reshape(B, T1, M)[:, :T] for x in (q_j, v_j))
             order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
             adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
             old = batch.graph_logp[:, :T]

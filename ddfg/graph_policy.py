@@ -11,6 +11,13 @@ The probability of an agent set G is the quasi-multinomial probability (Proposit
 i.e. the sum, over the compositions of Dmax into |G| positive parts, of multinomial pmf terms.
 The PPO ratio of a factor is the ratio of these set probabilities (Proposition 3).
 
+``draws="distinct"`` (``algo.graph_draws``, our extension) draws the Dmax agents *without*
+replacement (successive sampling: each draw from the agents not yet taken, renormalised), so
+every factor has exactly min(Dmax, alive) agents and the graph policy chooses which agents
+to group, never an order. Its exact set probability is the sum over the |G|! orders in
+which G can be drawn, ``prod_k p_(k) / (1 - p_(1) - .. - p_(k-1))``
+(``distinct_set_log_prob``).
+
 Conventions: ``probs`` and ``adjacency`` are ``[B, N, M]`` (batch, agents, factors), as the
 paper's adjacency matrix A_t in {0,1}^{N x M}. All functions are pure (no state besides
 cached index tables) and vectorised over B and M.
@@ -26,15 +33,20 @@ import torch
 from torch import Tensor, nn
 
 __all__ = [
+    "GRAPH_DRAWS",
     "GRAPH_POLICY_KINDS",
     "GraphPolicy",
     "adjacency_from_groups",
+    "distinct_set_log_prob",
+    "draw_factor_graph",
+    "draws_log_prob",
     "factor_agents",
     "factor_entropy",
     "factor_orders",
     "group_factors",
     "mode_sets",
     "most_probable_sets",
+    "sample_distinct_factor_graph",
     "sample_factor_graph",
     "top_agents",
     "set_log_prob",
@@ -42,6 +54,8 @@ __all__ = [
 ]
 
 GRAPH_POLICY_KINDS = ("learned", "random")
+# How a factor's Dmax agents are drawn: with replacement (the paper) | without (ours).
+GRAPH_DRAWS = ("replacement", "distinct")
 
 # Keep the [B, M, subsets, terms] intermediates of most_probable_sets under this many elements.
 _CHUNK_ELEMENTS = 1 << 22
@@ -182,6 +196,47 @@ def sample_factor_graph(
     return adj.view(b, m, n).transpose(1, 2).contiguous()
 
 
+def sample_distinct_factor_graph(
+    probs: Tensor, max_order: int, generator: torch.Generator | None = None
+) -> Tensor:
+    """Sample an adjacency matrix whose factors draw ``max_order`` agents *without*
+    replacement (successive sampling from each column's distribution).
+
+    probs: Tensor[B, N, M] (need not be normalised; zero entries are never drawn) ->
+    BoolTensor[B, N, M] with min(max_order, #positive agents) True per column. Drawn as
+    the top-k of log p + Gumbel noise, which is exactly successive sampling
+    (Plackett-Luce). No gradient; ``distinct_set_log_prob`` scores the sets.
+    """
+    if probs.dim() != 3:
+        raise ValueError(f"probs must be [B, N, M], got shape {tuple(probs.shape)}")
+    if max_order < 1:
+        raise ValueError(f"max_order must be >= 1, got {max_order}")
+    p = probs.detach()
+    if p.dtype not in (torch.float32, torch.float64):
+        p = p.float()
+    k = min(max_order, p.shape[1])
+    u = torch.rand(p.shape, dtype=p.dtype, generator=generator, device=p.device)
+    tiny = torch.finfo(p.dtype).tiny
+    gumbel = -(-u.clamp_min(tiny).log()).log()
+    keys = torch.where(p > 0, p.clamp_min(tiny).log() + gumbel, -math.inf)
+    top = keys.topk(k, dim=1).indices  # [B, k, M]
+    adj = torch.zeros(p.shape, dtype=torch.bool, device=p.device)
+    adj.scatter_(1, top, True)
+    return adj & (p > 0)
+
+
+def draw_factor_graph(
+    probs: Tensor, max_order: int, draws: str, generator: torch.Generator | None = None
+) -> Tensor:
+    """``sample_factor_graph`` (draws="replacement") or ``sample_distinct_factor_graph``
+    (draws="distinct"): probs Tensor[B, N, M] -> BoolTensor[B, N, M]."""
+    if draws == "replacement":
+        return sample_factor_graph(probs, max_order, generator=generator)
+    if draws == "distinct":
+        return sample_distinct_factor_graph(probs, max_order, generator=generator)
+    raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
+
+
 # ----------------------------------------------------------------------------- probabilities
 
 
@@ -211,6 +266,53 @@ def set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
         out = torch.where(orders == d, torch.logsumexp(terms, dim=-1), out)
     has_zero = (adjacency & ~positive.transpose(1, 2)).any(dim=1)
     return torch.where(has_zero, -math.inf, out)
+
+
+def distinct_set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
+    """Exact log probability of each factor's agent set under ``max_order`` draws without
+    replacement (``sample_distinct_factor_graph``).
+
+    probs: Tensor[B, N, M]; adjacency: BoolTensor[B, N, M] -> Tensor[B, M] in the dtype of
+    ``probs``. A set G can only be drawn when |G| = min(Dmax, #positive agents); then
+    P(G) = sum over the orderings (g_1..g_d) of G of prod_k p_gk / (R + p_gk + .. + p_gd),
+    with R the mass outside G (each denominator is the mass not yet drawn, summed from its
+    parts so that no 1 - p cancels). logsumexp over the d! <= 24 orderings. Other sets give
+    -inf; the gradient is finite everywhere (zero for the -inf entries).
+    """
+    _check_pair(probs, adjacency, max_order)
+    b, n, m = probs.shape
+    k = min(max_order, n)
+    orders = factor_orders(adjacency)
+    pt = probs.transpose(1, 2)  # [B, M, N]
+    logp, positive = _safe_log(pt)
+    n_pos = positive.sum(dim=-1)  # [B, M]
+    members = factor_agents(adjacency, k)  # [B, M, k]
+    members_p = pt.gather(2, members)
+    members_logp = logp.gather(2, members)
+    inside = adjacency.transpose(1, 2)
+    outside = torch.where(inside, torch.zeros_like(pt), pt).sum(dim=-1)  # [B, M]
+    out = probs.new_full((b, m), -math.inf)
+    for d in range(1, k + 1):
+        perms = torch.tensor(list(itertools.permutations(range(d))), device=probs.device)
+        mp = members_p[..., perms]  # [B, M, d!, d]
+        # Mass left before the j-th draw: R + the members not drawn yet (a reverse cumsum).
+        left = outside[..., None, None] + mp.flip(-1).cumsum(-1).flip(-1)
+        tiny = torch.finfo(probs.dtype).tiny
+        terms = (members_logp[..., perms] - left.clamp_min(tiny).log()).sum(-1)
+        ok = orders == d
+        out = torch.where(ok, torch.logsumexp(terms, dim=-1), out)
+    drawable = orders == torch.clamp(n_pos, max=max_order)
+    has_zero = (adjacency & ~positive.transpose(1, 2)).any(dim=1)
+    return torch.where(drawable & ~has_zero, out, -math.inf)
+
+
+def draws_log_prob(probs: Tensor, adjacency: Tensor, max_order: int, draws: str) -> Tensor:
+    """``set_log_prob`` (draws="replacement") or ``distinct_set_log_prob`` ("distinct")."""
+    if draws == "replacement":
+        return set_log_prob(probs, adjacency, max_order)
+    if draws == "distinct":
+        return distinct_set_log_prob(probs, adjacency, max_order)
+    raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
 
 
 def set_log_prob_inclusion_exclusion(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:

@@ -15,11 +15,15 @@ from scipy.stats import chisquare
 from ddfg.graph_policy import (
     GraphPolicy,
     adjacency_from_groups,
+    distinct_set_log_prob,
+    draw_factor_graph,
+    draws_log_prob,
     factor_agents,
     factor_entropy,
     factor_orders,
     group_factors,
     most_probable_sets,
+    sample_distinct_factor_graph,
     sample_factor_graph,
     set_log_prob,
     set_log_prob_inclusion_exclusion,
@@ -425,3 +429,95 @@ def test_graph_init_gain_gives_near_uniform_state_dependent_probs():
     near = GraphPolicy(5, 7, 8, 6, init_gain=0.01)(hidden, cond)
     assert (near - 0.2).abs().max() < 0.01 and not torch.equal(near, exact)
     assert not torch.allclose(near[2], near[3], atol=0, rtol=0)
+
+
+# ----------------------------------------------------------------------------- distinct draws
+
+
+def brute_force_distinct_probs(p: list[float], dmax: int) -> dict:
+    """P(set) of dmax successive draws without replacement, by walking every draw sequence."""
+    out: dict[tuple[int, ...], float] = {}
+    positive = [i for i, pi in enumerate(p) if pi > 0]
+    k = min(dmax, len(positive))
+    total = sum(p)
+    for seq in itertools.permutations(positive, k):
+        prob, left = 1.0, total
+        for i in seq:
+            prob *= p[i] / left
+            left -= p[i]
+        key = tuple(sorted(seq))
+        out[key] = out.get(key, 0.0) + prob
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(probs_and_order())
+def test_distinct_set_log_prob_matches_brute_force(case):
+    p, dmax = case
+    n = len(p)
+    sets = all_sets(n, dmax)
+    logp = distinct_set_log_prob(column_probs(p, len(sets)), sets_to_adjacency(sets, n), dmax)
+    want = brute_force_distinct_probs(p, dmax)
+    got = np.exp(logp[0].numpy())
+    for s, g in zip(sets, got):
+        assert g == pytest.approx(want.get(s, 0.0), rel=1e-9, abs=1e-12), s
+    assert got.sum() == pytest.approx(1.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("dmax, seed", [(2, 0), (3, 1), (4, 2)])
+def test_distinct_draws_match_their_log_prob_and_are_not_the_multinomial(dmax, seed):
+    n_samples = 60_000
+    gen = torch.Generator().manual_seed(seed)
+    probs = column_probs(PROBS_5, n_samples, torch.float32)
+    adj = draw_factor_graph(probs, dmax, "distinct", generator=gen)
+    assert (factor_orders(adj) == dmax).all()  # every factor has Dmax distinct agents
+    sets = [s for s in all_sets(5, dmax) if len(s) == dmax]
+    code_of = {sum(1 << i for i in s): k for k, s in enumerate(sets)}
+    counts = np.zeros(len(sets))
+    codes, freq = np.unique(set_codes(adj), return_counts=True)
+    for c, f in zip(codes, freq):
+        counts[code_of[int(c)]] += f
+    adj_sets = sets_to_adjacency(sets, 5)
+    exact = draws_log_prob(column_probs(PROBS_5, len(sets)), adj_sets, dmax, "distinct")
+    assert pooled_chisquare(counts, np.exp(exact[0].numpy()) * n_samples).pvalue > 1e-3
+    # the with-replacement law restricted to Dmax-sets (renormalised) is rejected
+    wrong = np.exp(set_log_prob(column_probs(PROBS_5, len(sets)), adj_sets, dmax)[0].numpy())
+    assert pooled_chisquare(counts, wrong / wrong.sum() * n_samples).pvalue < 1e-6
+
+
+def test_distinct_draws_skip_dead_agents_and_take_all_when_fewer_are_alive():
+    probs = torch.tensor([0.5, 0.0, 0.3, 0.0, 0.2])[None, :, None].expand(2, 5, 300)
+    a = sample_distinct_factor_graph(probs, 2, generator=torch.Generator().manual_seed(7))
+    b = sample_distinct_factor_graph(probs, 2, generator=torch.Generator().manual_seed(7))
+    assert torch.equal(a, b)
+    assert not a[:, 1].any() and not a[:, 3].any() and (factor_orders(a) == 2).all()
+    # 3 alive agents, Dmax 4: every factor takes all three, with probability 1
+    everyone = sample_distinct_factor_graph(probs, 4)
+    assert (everyone[:, [0, 2, 4]]).all() and (factor_orders(everyone) == 3).all()
+    logp = distinct_set_log_prob(probs.double(), everyone, 4)
+    torch.testing.assert_close(logp, torch.zeros_like(logp))
+
+
+def test_distinct_set_log_prob_invalid_sets_and_finite_gradients():
+    p = torch.tensor([0.5, 0.0, 0.3, 0.2], dtype=torch.float64, requires_grad=True)
+    sets = [(0,), (0, 2), (0, 1, 2), (0, 2, 3), (0, 1, 2, 3)]
+    adj = sets_to_adjacency(sets, 4)
+    logp = distinct_set_log_prob(p[None, :, None].expand(1, 4, len(sets)), adj, 3)[0]
+    # (0,), (0, 2): too few agents for Dmax 3 with 3 alive; (0, 1, 2): a dead agent;
+    # 4 agents: above Dmax. Only (0, 2, 3) can be drawn, with probability 1.
+    assert torch.isinf(logp[[0, 1, 2, 4]]).all() and logp[3].item() == pytest.approx(0.0)
+    torch.where(torch.isinf(logp), 0.0, logp).sum().backward()
+    assert torch.isfinite(p.grad).all()
+
+
+def test_distinct_set_log_prob_is_stable_for_a_dominant_agent():
+    """With one agent at 1 - 1e-9 the later draws' denominators (1 - p_1) are tiny: summing
+    them from the other agents' mass keeps float32 exact where 1 - p_1 would round to 0."""
+    rest = [1e-9 / 4] * 4
+    p = [1 - 1e-9, *rest]
+    sets = [(0, 1, 2), (1, 2, 3)]
+    adj = sets_to_adjacency(sets, 5)
+    got = distinct_set_log_prob(column_probs(p, 2, torch.float32), adj, 3)[0]
+    want = brute_force_distinct_probs(p, 3)
+    assert math.exp(got[0].item()) == pytest.approx(want[(0, 1, 2)], rel=1e-4)
+    assert torch.isfinite(got).all()

@@ -24,15 +24,16 @@ from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import gae, greedy_where_bootstrapped, masked_mean, prev_actions, td_loss
 from ddfg.algos.settings import MaxPlusSettings
+from ddfg.config import ConfigError
 from ddfg.coordination import full_pairwise
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
     GraphPolicy,
+    draw_factor_graph,
+    draws_log_prob,
     factor_entropy,
     mode_sets,
     most_probable_sets,
-    sample_factor_graph,
-    set_log_prob,
     top_agents,
 )
 from ddfg.maxplus import max_plus, max_plus_paper_code
@@ -73,6 +74,11 @@ class DDFGSettings(MaxPlusSettings):
     ppo_clip: float = 0.2
     ppo_epochs: int = 10
     entropy_coef: float = 0.01
+    graph_draws: Literal["replacement", "distinct"] = "replacement"
+    """How each factor draws its Dmax agents: with replacement (the paper: orders 1..Dmax,
+    the quasi-multinomial) | distinct (without replacement: every factor has min(Dmax,
+    alive) agents, so a learned graph chooses whom to group and cannot drift to low orders;
+    exact set probabilities either way)."""
     graph_baseline: Literal["batch", "order"] = "batch"
     """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
     the factors of the same order (no preference for an order by its heads' scale)."""
@@ -138,6 +144,13 @@ class DDFGPolicy(RecurrentPolicy):
         self.maxplus_variant = a.maxplus_variant
         self.hyper_condition = a.hyper_condition
         self.eval_graph = cfg.eval.graph
+        self.draws = a.graph_draws
+        if self.draws == "distinct" and self.eval_graph in ("most_probable", "mode"):
+            # Both pick a set of the with-replacement law; distinct draws have other sets.
+            raise ConfigError(
+                f"config key eval.graph={self.eval_graph!r} scores the with-replacement draws;"
+                " with algo.graph_draws='distinct' use eval.graph=sample or topk"
+            )
         self.rnn = AgentRNN.of(a, spec)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order
@@ -200,8 +213,8 @@ class DDFGPolicy(RecurrentPolicy):
         elif greedy and self.eval_graph == "topk":
             adj = top_agents(probs, self.max_order, generator=generator)
         else:
-            adj = sample_factor_graph(probs, self.max_order, generator=generator)
-        return adj, set_log_prob(probs, adj, self.max_order)
+            adj = draw_factor_graph(probs, self.max_order, self.draws, generator=generator)
+        return adj, draws_log_prob(probs, adj, self.max_order, self.draws)
 
     def factors(self, h: Tensor, adjacency: Tensor, heads: FactorHeads | None = None) -> Factors:
         return build_factors(
@@ -307,6 +320,7 @@ def graph_loss(
     max_order: int,
     clip: float,
     entropy_coef: float,
+    draws: str = "replacement",
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
     minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached).
@@ -316,7 +330,8 @@ def graph_loss(
     B, T1, N, M = probs.shape
     T = T1 - 1
     flat = probs.reshape(B * T1, N, M)
-    logp = set_log_prob(flat, adjacency.reshape(B * T1, N, M), max_order).reshape(B, T1, M)
+    logp = draws_log_prob(flat, adjacency.reshape(B * T1, N, M), max_order, draws)
+    logp = logp.reshape(B, T1, M)
     ratio = torch.exp(logp[:, :T] - old_logp)
     clipped = ratio.clamp(1 - clip, 1 + clip)
     valid = mask.unsqueeze(-1).expand_as(adv)
@@ -483,6 +498,7 @@ class DDFG(Algorithm):
                 max_order=self.net.max_order,
                 clip=a.ppo_clip,
                 entropy_coef=a.entropy_coef,
+                draws=a.graph_draws,
             )
             self.g_opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -47,13 +47,22 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
     assert np.isfinite(last["grad_norm_q"])
 
 
-@pytest.mark.parametrize("baseline", ["batch", "order"])
-def test_graph_update_improves_the_ppo_objective(baseline):
+@pytest.mark.parametrize(
+    "baseline, draws", [("batch", "replacement"), ("order", "replacement"), ("batch", "distinct")]
+)
+def test_graph_update_improves_the_ppo_objective(baseline, draws):
     cfg = C.load_config(
-        None, TINY_HOPP + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}"]
+        None,
+        TINY_HOPP
+        + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}", f"algo.graph_draws={draws}"],
     )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
+    orders = batch.adjacency[:, :-1].sum(-2)[batch.mask.bool()]
+    if draws == "distinct":  # every stored factor holds Dmax distinct agents
+        assert (orders == cfg.algo.max_order).all()
+    else:
+        assert (orders < cfg.algo.max_order).any()
     before = [p.detach().clone() for p in algo.net.graph.parameters()]
     s1 = algo.graph_update(batch)
     s2 = algo.graph_update(batch)
@@ -61,6 +70,13 @@ def test_graph_update_improves_the_ppo_objective(baseline):
     assert s2["loss_graph"] < s1["loss_graph"]
     moved = [not torch.equal(a, b) for a, b in zip(before, algo.net.graph.parameters())]
     assert any(moved)
+
+
+@pytest.mark.parametrize("graph", ["most_probable", "mode"])
+def test_distinct_draws_refuse_an_evaluation_graph_of_the_other_law(graph):
+    cfg = C.load_config(None, TINY_HOPP + ["algo.graph_draws=distinct", f"eval.graph={graph}"])
+    with pytest.raises(C.ConfigError, match="eval.graph.*graph_draws"):
+        tiny_batch(cfg)
 
 
 @pytest.mark.parametrize("kind", ["random", "full", "none"])

@@ -24,6 +24,7 @@ algo:
   ppo_epochs: 10
   entropy_coef: 0.01
   graph_baseline: batch      # per-factor GAE centred on: batch (mean of all) | order (mean of its order)
+  graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)

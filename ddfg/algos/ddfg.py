@@ -22,7 +22,14 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
 from ddfg.algos.batch import Batch
-from ddfg.algos.ops import gae, greedy_where_bootstrapped, masked_mean, prev_actions, td_loss
+from ddfg.algos.ops import (
+    gae,
+    greedy_where,
+    greedy_where_bootstrapped,
+    masked_mean,
+    prev_actions,
+    td_loss,
+)
 from ddfg.algos.settings import MaxPlusSettings
 from ddfg.config import ConfigError
 from ddfg.coordination import full_pairwise
@@ -315,7 +322,6 @@ def graph_loss(
     adjacency: Tensor,
     old_logp: Tensor,
     adv: Tensor,
-    mask: Tensor,
     *,
     max_order: int,
     clip: float,
@@ -323,24 +329,21 @@ def graph_loss(
     draws: str = "replacement",
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
-    minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached).
+    minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached), all means
+    over the R given steps and their M factors.
 
-    probs [B, T+1, N, M] (the graph policy now), adjacency Bool[B, T+1, N, M] (sampled),
-    old_logp [B, T, M] (at sampling), adv [B, T, M], mask [B, T]."""
-    B, T1, N, M = probs.shape
-    T = T1 - 1
-    flat = probs.reshape(B * T1, N, M)
-    logp = draws_log_prob(flat, adjacency.reshape(B * T1, N, M), max_order, draws)
-    logp = logp.reshape(B, T1, M)
-    ratio = torch.exp(logp[:, :T] - old_logp)
+    probs [R, N, M] (the graph policy now), adjacency Bool[R, N, M] (sampled), old_logp
+    [R, M] (at sampling), adv [R, M]: the valid (acted-on) steps only, so that no epoch
+    spends the hypernetwork on padding."""
+    logp = draws_log_prob(probs, adjacency, max_order, draws)
+    ratio = torch.exp(logp - old_logp)
     clipped = ratio.clamp(1 - clip, 1 + clip)
-    valid = mask.unsqueeze(-1).expand_as(adv)
-    pg = -masked_mean(torch.min(ratio * adv, clipped * adv), valid)
-    ent = masked_mean(factor_entropy(flat).reshape(B, T1)[:, :T], mask)
+    pg = -torch.min(ratio * adv, clipped * adv).mean()
+    ent = factor_entropy(probs).mean()
     stats = {
         "pg": pg.detach(),
         "entropy": ent.detach(),
-        "ratio_dev": masked_mean((ratio.detach() - 1).abs(), valid),
+        "ratio_dev": (ratio.detach() - 1).abs().mean(),
     }
     return pg - entropy_coef * ent, stats
 
@@ -458,13 +461,18 @@ class DDFG(Algorithm):
     @torch.no_grad()
     def factor_values(self, batch: Batch, q_nets=None) -> tuple[Tensor, Tensor, Tensor]:
         """What the graph update scores the stored graphs with: (h [B*(T+1), N, H], q_j,
-        v_j [B, T, M]): each sampled factor's Q at the greedy joint action and its V.
+        v_j [B, T, M]): each sampled factor's Q at the greedy joint action and its V
+        (q_j at padded steps, which GAE never reads, is taken at action 0).
         ``q_nets``: (rnn, factor heads, V heads); default the live ones."""
         rnn, heads, vheads = q_nets or (self.net.rnn, self.net.heads, self.vheads)
         B, T1, N = batch.obs.shape[:3]
         M = batch.adjacency.shape[-1]
         h, groups, f = self._factors(rnn, heads, batch)
-        q_j = f.per_factor_at(self.net.greedy(f, batch.avail.reshape(B * T1, N, -1)))
+        # max-plus on the acted-on steps only (steps t < T within the episode)
+        acted = torch.zeros(B, T1, dtype=torch.bool)
+        acted[:, : T1 - 1] = batch.mask.bool()
+        u = greedy_where(self.net.greedy, f, batch.avail.reshape(B * T1, N, -1), acted.reshape(-1))
+        q_j = f.per_factor_at(u)
         _, v_j = factor_v(vheads, h, groups, M, f.scale)
         q_j, v_j = (x.reshape(B, T1, M)[:, : T1 - 1] for x in (q_j, v_j))
         return h, q_j, v_j
@@ -477,24 +485,28 @@ class DDFG(Algorithm):
             return {}
         a = self.cfg.algo
         B, T1, N = batch.obs.shape[:3]
-        T, M = T1 - 1, batch.adjacency.shape[-1]
+        T = T1 - 1
         mask = batch.mask.float()
         h, q_j, v_j = self.factor_values(batch, q_nets)
         with torch.no_grad():
             order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
             adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
-            old = batch.graph_logp[:, :T]
-            state = batch.state.reshape(B * T1, -1)
-            alive = batch.alive.reshape(B * T1, N)
+            # the valid steps as rows, once: the epochs never touch padding or step T
+            valid = batch.mask[:, :T].bool()
+            rows = valid.reshape(-1)
+            h = h.reshape(B, T1, N, -1)[:, :T].reshape(B * T, N, -1)[rows]
+            state = batch.state[:, :T].reshape(B * T, -1)[rows]
+            alive = batch.alive[:, :T].reshape(B * T, N)[rows]
+            adj = batch.adjacency[:, :T][valid]
+            old, adv = batch.graph_logp[:, :T][valid], adv[valid]
         stats = {}
         for _ in range(a.ppo_epochs):
-            probs = self.net.graph_probs(h, state, alive).reshape(B, T1, N, M)
+            probs = self.net.graph_probs(h, state, alive)
             loss, parts = graph_loss(
                 probs,
-                batch.adjacency,
+                adj,
                 old,
                 adv,
-                mask,
                 max_order=self.net.max_order,
                 clip=a.ppo_clip,
                 entropy_coef=a.entropy_coef,

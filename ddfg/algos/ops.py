@@ -43,7 +43,14 @@ def greedy_where_bootstrapped(greedy, f, avail: Tensor, mask: Tensor) -> Tensor:
     """Double Q's next actions u* Long[G, N] (G = B * (T+1)): ``greedy(f.rows(r), avail[r])``
     on the rows r that a TD target reads (``bootstrap_steps(mask)``), action 0 elsewhere
     (only masked targets read those). ``f``: the batch's ``Factors``, avail Bool[G, N, A]."""
-    rows = bootstrap_steps(mask).reshape(-1).nonzero().squeeze(1)
+    return greedy_where(greedy, f, avail, bootstrap_steps(mask).reshape(-1))
+
+
+def greedy_where(greedy, f, avail: Tensor, where: Tensor) -> Tensor:
+    """Joint actions Long[G, N]: ``greedy(f.rows(r), avail[r])`` on the rows r where
+    ``where`` Bool[G] holds, action 0 elsewhere (max-plus is the costly part: run it only
+    where it is read)."""
+    rows = where.nonzero().squeeze(1)
     u = torch.zeros(avail.shape[:2], dtype=torch.long)
     u[rows] = greedy(f.rows(rows), avail[rows])
     return u

@@ -240,3 +240,41 @@ def test_max_plus_on_the_bootstrap_steps_only_leaves_the_update_unchanged(name, 
     for k in ("loss_q", "loss_v", "grad_norm_q"):
         if k in want:
             assert got[k] == want[k], (k, got[k], want[k])
+
+
+def test_graph_update_trains_on_the_acted_on_steps_only(monkeypatch):
+    """The PPO epochs run the graph policy on the valid steps t < T as rows (no padding, no
+    step T), and their loss is the masked loss over the padded batch."""
+    from ddfg.algos.ddfg import graph_loss
+    from ddfg.algos.ops import masked_mean
+    from ddfg.graph_policy import factor_entropy, set_log_prob
+
+    cfg = C.load_config(None, TINY_HOPP + ["algo.lr_graph=0.001", "algo.ppo_epochs=2"])
+    torch.manual_seed(0)
+    algo, batch = tiny_batch(cfg, store_logp=True)
+    batch.mask[0, 5:] = False  # episode 0 ends after 5 steps
+    seen = []
+    real = algo.net.graph_probs
+    monkeypatch.setattr(algo.net, "graph_probs", lambda *a: seen.append(a[0].shape[0]) or real(*a))
+    algo.graph_update(batch)
+    assert seen == [int(batch.mask.sum())] * 2
+
+    # the row loss equals the masked loss over [B, T] (the same numbers, other layout)
+    B, T = batch.mask.shape
+    N, M = batch.adjacency.shape[2:]
+    probs = torch.softmax(torch.randn(B, T, N, M), dim=2)
+    old = torch.randn(B, T, M) - 3.0
+    adv = torch.randn(B, T, M)
+    adj, mask = batch.adjacency[:, :T], batch.mask.float()
+    valid = batch.mask.bool()
+    loss, parts = graph_loss(
+        probs[valid], adj[valid], old[valid], adv[valid], max_order=3, clip=0.2, entropy_coef=0.1
+    )
+    logp = set_log_prob(probs.reshape(B * T, N, M), adj.reshape(B * T, N, M), 3).reshape(B, T, M)
+    ratio = (logp - old).exp()
+    surrogate = torch.min(ratio * adv, ratio.clamp(0.8, 1.2) * adv)
+    fmask = mask.unsqueeze(-1).expand_as(adv)
+    entropy = masked_mean(factor_entropy(probs.reshape(B * T, N, M)).reshape(B, T), mask)
+    want = -masked_mean(surrogate, fmask) - 0.1 * entropy
+    torch.testing.assert_close(loss, want)
+    torch.testing.assert_close(parts["entropy"], entropy)

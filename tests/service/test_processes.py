@@ -41,7 +41,10 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
             *TINY,
             f"run.dir={run_dir}",
             f"run.id={run}",
-            "run.total_env_steps=400",
+            "run.total_env_steps=1200",
+            # the learner is the bottleneck (as in a real run), so episodes queue up
+            "replay.update_every_episodes=1",
+            "replay.updates_per_round=12",
             "run.num_actors=2",
             f"transport.listen={endpoint(port)}",
             f"metrics.port={mport}",
@@ -86,7 +89,12 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
     assert sum(per_actor.values()) == m["ddfg_episodes_received_total"]
     assert m["ddfg_learner_updates_total"] > 0
     lines = read_jsonl(run_dir / "metrics.jsonl")
-    assert lines[-1]["env_steps"] >= 400 and lines[-1]["updates"] > 0
+    assert lines[-1]["env_steps"] >= 1200 and lines[-1]["updates"] > 0
+    # evaluations as configured (every 200 env steps), never starved by training: a learner
+    # pass that drained the queue once evaluated only every ~40k steps of a 2M run
+    evals = [r["env_steps"] for r in lines if "test_return_mean" in r and not r.get("final")]
+    gaps = [b - a for a, b in zip(evals, evals[1:])]
+    assert len(evals) >= 4 and max(gaps) <= 600, evals
     assert lines[-1]["episodes"] >= m["ddfg_episodes_received_total"]
     # each actor applied at least one published update: its episodes went through >= 2
     # weight versions (counted by the learner; a late subscriber can miss early stats)

@@ -240,7 +240,9 @@ def draw_factor_graph(
 # ----------------------------------------------------------------------------- probabilities
 
 
-def set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
+def set_log_prob(
+    probs: Tensor, adjacency: Tensor, max_order: int, *, members: Tensor | None = None
+) -> Tensor:
     """Exact log quasi-multinomial probability of each factor's agent set.
 
     probs: Tensor[B, N, M]; adjacency: BoolTensor[B, N, M]; returns Tensor[B, M] in the
@@ -250,13 +252,17 @@ def set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
     Empty sets, sets larger than ``max_order`` and sets containing a zero-probability agent
     give -inf. Differentiable w.r.t. ``probs``; the gradient is finite everywhere (zero for
     the -inf entries), so ``set_log_prob(...).sum().backward()`` never yields NaN.
+    ``members``: ``factor_agents(adjacency, min(max_order, N))`` when the caller has it
+    (PPO epochs score the same adjacency many times).
     """
     _check_pair(probs, adjacency, max_order)
     b, n, m = probs.shape
     k = min(max_order, n)
     orders = factor_orders(adjacency)
     logp, positive = _safe_log(probs.transpose(1, 2))  # [B, M, N]
-    members_logp = logp.gather(2, factor_agents(adjacency, k))  # [B, M, k]
+    if members is None:
+        members = factor_agents(adjacency, k)
+    members_logp = logp.gather(2, members)  # [B, M, k]
     out = probs.new_full((b, m), -math.inf)
     # One pass per set size over all factors (padded gather): 2^(Dmax-1) terms per factor
     # in total, cheaper than grouping (no nonzero / host sync) at these sizes.
@@ -268,7 +274,9 @@ def set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
     return torch.where(has_zero, -math.inf, out)
 
 
-def distinct_set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
+def distinct_set_log_prob(
+    probs: Tensor, adjacency: Tensor, max_order: int, *, members: Tensor | None = None
+) -> Tensor:
     """Exact log probability of each factor's agent set under ``max_order`` draws without
     replacement (``sample_distinct_factor_graph``).
 
@@ -277,7 +285,8 @@ def distinct_set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> T
     P(G) = sum over the orderings (g_1..g_d) of G of prod_k p_gk / (R + p_gk + .. + p_gd),
     with R the mass outside G (each denominator is the mass not yet drawn, summed from its
     parts so that no 1 - p cancels). logsumexp over the d! <= 24 orderings. Other sets give
-    -inf; the gradient is finite everywhere (zero for the -inf entries).
+    -inf; the gradient is finite everywhere (zero for the -inf entries). ``members``: as
+    for ``set_log_prob``.
     """
     _check_pair(probs, adjacency, max_order)
     b, n, m = probs.shape
@@ -286,7 +295,8 @@ def distinct_set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> T
     pt = probs.transpose(1, 2)  # [B, M, N]
     logp, positive = _safe_log(pt)
     n_pos = positive.sum(dim=-1)  # [B, M]
-    members = factor_agents(adjacency, k)  # [B, M, k]
+    if members is None:
+        members = factor_agents(adjacency, k)  # [B, M, k]
     members_p = pt.gather(2, members)
     members_logp = logp.gather(2, members)
     inside = adjacency.transpose(1, 2)
@@ -306,12 +316,14 @@ def distinct_set_log_prob(probs: Tensor, adjacency: Tensor, max_order: int) -> T
     return torch.where(drawable & ~has_zero, out, -math.inf)
 
 
-def draws_log_prob(probs: Tensor, adjacency: Tensor, max_order: int, draws: str) -> Tensor:
+def draws_log_prob(
+    probs: Tensor, adjacency: Tensor, max_order: int, draws: str, *, members: Tensor | None = None
+) -> Tensor:
     """``set_log_prob`` (draws="replacement") or ``distinct_set_log_prob`` ("distinct")."""
     if draws == "replacement":
-        return set_log_prob(probs, adjacency, max_order)
+        return set_log_prob(probs, adjacency, max_order, members=members)
     if draws == "distinct":
-        return distinct_set_log_prob(probs, adjacency, max_order)
+        return distinct_set_log_prob(probs, adjacency, max_order, members=members)
     raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
 
 

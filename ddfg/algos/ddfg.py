@@ -38,6 +38,7 @@ from ddfg.graph_policy import (
     GraphPolicy,
     draw_factor_graph,
     draws_log_prob,
+    factor_agents,
     factor_entropy,
     mode_sets,
     most_probable_sets,
@@ -327,6 +328,7 @@ def graph_loss(
     clip: float,
     entropy_coef: float,
     draws: str = "replacement",
+    members: Tensor | None = None,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
     minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached), all means
@@ -334,8 +336,9 @@ def graph_loss(
 
     probs [R, N, M] (the graph policy now), adjacency Bool[R, N, M] (sampled), old_logp
     [R, M] (at sampling), adv [R, M]: the valid (acted-on) steps only, so that no epoch
-    spends the hypernetwork on padding."""
-    logp = draws_log_prob(probs, adjacency, max_order, draws)
+    spends the hypernetwork on padding. ``members``: ``factor_agents(adjacency, Dmax)``,
+    the same for every epoch."""
+    logp = draws_log_prob(probs, adjacency, max_order, draws, members=members)
     ratio = torch.exp(logp - old_logp)
     clipped = ratio.clamp(1 - clip, 1 + clip)
     pg = -torch.min(ratio * adv, clipped * adv).mean()
@@ -499,6 +502,7 @@ class DDFG(Algorithm):
             alive = batch.alive[:, :T].reshape(B * T, N)[rows]
             adj = batch.adjacency[:, :T][valid]
             old, adv = batch.graph_logp[:, :T][valid], adv[valid]
+            members = factor_agents(adj, min(self.net.max_order, N))
         stats = {}
         for _ in range(a.ppo_epochs):
             probs = self.net.graph_probs(h, state, alive)
@@ -511,6 +515,7 @@ class DDFG(Algorithm):
                 clip=a.ppo_clip,
                 entropy_coef=a.entropy_coef,
                 draws=a.graph_draws,
+                members=members,
             )
             self.g_opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -82,6 +82,13 @@ class DDFGSettings(MaxPlusSettings):
     ppo_clip: float = 0.2
     ppo_epochs: int = 10
     entropy_coef: float = 0.01
+    graph_entropy_target: float | None = None
+    """null: the entropy bonus weighs entropy_coef throughout. A number: a per-factor
+    entropy target (nats; uniform over 9 agents is 2.197): the weight starts at
+    entropy_coef and after each graph update moves by exp(graph_entropy_lr * (target -
+    entropy)), so the graph policy may sharpen only as far as the target (against the
+    collapse of docs/fidelity.md §4.2)."""
+    graph_entropy_lr: float = 0.05
     graph_draws: Literal["replacement", "distinct"] = "replacement"
     """How each factor draws its Dmax agents: with replacement (the paper: orders 1..Dmax,
     the quasi-multinomial) | distinct (without replacement: every factor has min(Dmax,
@@ -129,6 +136,11 @@ class DDFGSettings(MaxPlusSettings):
         self.need(self.factor_fraction > 0, "factor_fraction", "must be > 0")
         self.need(self.graph_init_gain >= 0, "graph_init_gain", "must be >= 0")
         self.need(self.graph_train_start >= 0, "graph_train_start", "must be >= 0")
+        target = self.graph_entropy_target
+        self.need(target is None or target >= 0, "graph_entropy_target", "must be null or >= 0")
+        self.need(self.graph_entropy_lr > 0, "graph_entropy_lr", "must be > 0")
+        ok = self.entropy_coef > 0 or target is None
+        self.need(ok, "entropy_coef", "must be > 0 with graph_entropy_target")
         self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
         for k in ("lr_v", "lr_graph"):
             self.need(getattr(self, k) > 0, k, "learning rates must be > 0")
@@ -383,6 +395,8 @@ class DDFG(Algorithm):
                 self.net.graph.parameters(), lr=a.lr_graph, eps=a.adam_eps
             )
         self.uses_graph_buffer = self.g_opt is not None
+        # the entropy bonus's weight, adapted towards graph_entropy_target when one is set
+        self.entropy_coef = a.entropy_coef
         self._q_params = q_params
         self.last_target_update = 0
         w1 = a.td_over_weight if a.td_over_weight_finish is None else a.td_over_weight_finish
@@ -513,7 +527,7 @@ class DDFG(Algorithm):
                 adv,
                 max_order=self.net.max_order,
                 clip=a.ppo_clip,
-                entropy_coef=a.entropy_coef,
+                entropy_coef=self.entropy_coef,
                 draws=a.graph_draws,
                 members=members,
             )
@@ -526,6 +540,10 @@ class DDFG(Algorithm):
                 "graph_entropy": parts["entropy"].item(),
                 "graph_ratio_dev": parts["ratio_dev"].item(),
             }
+        if a.graph_entropy_target is not None:
+            gap = a.graph_entropy_target - stats["graph_entropy"]
+            self.entropy_coef *= math.exp(a.graph_entropy_lr * gap)
+        stats["graph_entropy_coef"] = self.entropy_coef
         return stats
 
     def state_dict(self) -> dict:
@@ -541,6 +559,7 @@ class DDFG(Algorithm):
             out["v_opt"] = self.v_opt.state_dict()
         if self.g_opt is not None:
             out["g_opt"] = self.g_opt.state_dict()
+            out["entropy_coef"] = self.entropy_coef
         return out
 
     def load_state_dict(self, state: dict) -> None:
@@ -553,4 +572,6 @@ class DDFG(Algorithm):
             self.v_opt.load_state_dict(state["v_opt"])
         if self.g_opt is not None:
             self.g_opt.load_state_dict(state["g_opt"])
+            # checkpoints before graph_entropy_target: the configured weight
+            self.entropy_coef = float(state.get("entropy_coef", self.cfg.algo.entropy_coef))
         self.last_target_update = int(state["last_target_update"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -278,3 +280,24 @@ def test_graph_update_trains_on_the_acted_on_steps_only(monkeypatch):
     want = -masked_mean(surrogate, fmask) - 0.1 * entropy
     torch.testing.assert_close(loss, want)
     torch.testing.assert_close(parts["entropy"], entropy)
+
+
+def test_graph_entropy_target_moves_the_bonus_weight_and_is_checkpointed():
+    """Above the entropy the target raises the bonus's weight, below it lowers it; without
+    one the weight stays entropy_coef; the weight survives state_dict / load_state_dict."""
+    base = TINY_HOPP + ["algo.lr_graph=0.001", "algo.ppo_epochs=1", "algo.entropy_coef=0.01"]
+    coefs = {}
+    for name, target in (("none", "null"), ("high", "5.0"), ("low", "0.1")):
+        cfg = C.load_config(None, base + [f"algo.graph_entropy_target={target}"])
+        torch.manual_seed(0)
+        algo, batch = tiny_batch(cfg, store_logp=True)
+        for _ in range(3):
+            stats = algo.graph_update(batch)
+        coefs[name] = stats["graph_entropy_coef"]
+        if name == "high":
+            fresh, _ = tiny_batch(cfg, store_logp=True)
+            fresh.load_state_dict(algo.state_dict())
+            assert fresh.entropy_coef == algo.entropy_coef
+    assert coefs["none"] == 0.01
+    assert coefs["high"] > 0.01 * math.exp(0.05 * 2.0)  # entropy <= ln 4 = 1.39, target 5
+    assert coefs["low"] < 0.01

@@ -22,7 +22,9 @@ algo:
   gae_lambda: 0.97
   ppo_clip: 0.2
   ppo_epochs: 10
-  entropy_coef: 0.01
+  entropy_coef: 0.01         # weight of the graph policy's entropy bonus (the start, with a target)
+  graph_entropy_target: null # nats: the bonus's weight adapts so the entropy stays near it (null: fixed)
+  graph_entropy_lr: 0.05     # ... by exp(lr * (target - entropy)) per graph update
   graph_baseline: batch      # per-factor GAE centred on: batch (mean of all) | order (mean of its order)
   graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)

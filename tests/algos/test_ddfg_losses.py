@@ -137,7 +137,9 @@ def test_graph_loss_at_ratio_one_and_past_the_clip(setup):
     mask = batch.mask.float()
     valid = batch.mask.unsqueeze(-1).expand_as(adv)
     kw = dict(max_order=algo.net.max_order, clip=0.2, entropy_coef=0.01)
-    loss, parts = graph_loss(probs, batch.adjacency, logp.detach(), adv, mask, **kw)
+    sel = batch.mask.bool()  # graph_loss takes the valid steps as rows
+    rows = (probs[:, :T][sel], batch.adjacency[:, :T][sel])
+    loss, parts = graph_loss(*rows, logp.detach()[sel], adv[sel], **kw)
     ent = masked_mean(factor_entropy(probs.reshape(-1, N, M)).reshape(B, T1)[:, :T], mask)
     torch.testing.assert_close(parts["pg"], -adv[valid].mean())  # ratio 1: -mean(adv)
     torch.testing.assert_close(loss, -adv[valid].mean() - 0.01 * ent)
@@ -145,7 +147,7 @@ def test_graph_loss_at_ratio_one_and_past_the_clip(setup):
     # old log-probs far below the new ones: ratio > 1 + clip; with positive advantages
     # the clipped term is the minimum, so the policy-gradient part has no gradient
     kw["entropy_coef"] = 0.0
-    loss, _ = graph_loss(probs, batch.adjacency, logp.detach() - 5.0, adv.abs(), mask, **kw)
+    loss, _ = graph_loss(*rows, logp.detach()[sel] - 5.0, adv.abs()[sel], **kw)
     loss.backward()
     assert all(p.grad is None or p.grad.abs().max() == 0 for p in algo.net.graph.parameters())
     algo.net.zero_grad(set_to_none=True)

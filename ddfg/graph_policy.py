@@ -219,10 +219,16 @@ def sample_distinct_factor_graph(
     tiny = torch.finfo(p.dtype).tiny
     gumbel = -(-u.clamp_min(tiny).log()).log()
     keys = torch.where(p > 0, p.clamp_min(tiny).log() + gumbel, -math.inf)
+    return _top_sets(keys, p > 0, k)
+
+
+def _top_sets(keys: Tensor, positive: Tensor, k: int) -> Tensor:
+    """Each column's ``k`` largest keys as a set, zero-probability agents left out:
+    keys Tensor[B, N, M], positive Bool[B, N, M] -> BoolTensor[B, N, M]."""
     top = keys.topk(k, dim=1).indices  # [B, k, M]
-    adj = torch.zeros(p.shape, dtype=torch.bool, device=p.device)
+    adj = torch.zeros(keys.shape, dtype=torch.bool, device=keys.device)
     adj.scatter_(1, top, True)
-    return adj & (p > 0)
+    return adj & positive
 
 
 def draw_factor_graph(
@@ -302,12 +308,12 @@ def distinct_set_log_prob(
     inside = adjacency.transpose(1, 2)
     outside = torch.where(inside, torch.zeros_like(pt), pt).sum(dim=-1)  # [B, M]
     out = probs.new_full((b, m), -math.inf)
+    tiny = torch.finfo(probs.dtype).tiny
     for d in range(1, k + 1):
         perms = torch.tensor(list(itertools.permutations(range(d))), device=probs.device)
         mp = members_p[..., perms]  # [B, M, d!, d]
         # Mass left before the j-th draw: R + the members not drawn yet (a reverse cumsum).
         left = outside[..., None, None] + mp.flip(-1).cumsum(-1).flip(-1)
-        tiny = torch.finfo(probs.dtype).tiny
         terms = (members_logp[..., perms] - left.clamp_min(tiny).log()).sum(-1)
         ok = orders == d
         out = torch.where(ok, torch.logsumexp(terms, dim=-1), out)
@@ -416,11 +422,7 @@ def top_agents(probs: Tensor, max_order: int, generator: torch.Generator | None 
     p = probs.detach().double()
     jitter = torch.rand(p.shape, dtype=torch.float64, generator=generator, device=p.device)
     keys = torch.where(p > 0, p + 1e-12 * jitter, torch.full_like(p, -1.0))
-    k = min(max_order, p.shape[1])
-    top = keys.topk(k, dim=1).indices  # [B, k, M]
-    adj = torch.zeros(p.shape, dtype=torch.bool, device=p.device)
-    adj.scatter_(1, top, True)
-    return adj & (p > 0)
+    return _top_sets(keys, p > 0, min(max_order, p.shape[1]))
 
 
 def mode_sets(probs: Tensor, max_order: int) -> Tensor:

@@ -509,11 +509,9 @@ class DDFG(Algorithm):
             order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
             adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
             # the valid steps as rows, once: the epochs never touch padding or step T
-            valid = batch.mask[:, :T].bool()
-            rows = valid.reshape(-1)
-            h = h.reshape(B, T1, N, -1)[:, :T].reshape(B * T, N, -1)[rows]
-            state = batch.state[:, :T].reshape(B * T, -1)[rows]
-            alive = batch.alive[:, :T].reshape(B * T, N)[rows]
+            valid = batch.mask.bool()  # [B, T]
+            h = h.reshape(B, T1, N, -1)[:, :T][valid]
+            state, alive = batch.state[:, :T][valid], batch.alive[:, :T][valid]
             adj = batch.adjacency[:, :T][valid]
             old, adv = batch.graph_logp[:, :T][valid], adv[valid]
             members = factor_agents(adj, min(self.net.max_order, N))

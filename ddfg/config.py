@@ -457,6 +457,13 @@ def validate(cfg: Config) -> None:
     check(rp.updates_per_round >= 1, "replay.updates_per_round", "must be >= 1")
     check(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1")
     check(cfg.eval.every_env_steps >= 1, "eval.every_env_steps", "must be >= 1")
+    # most_probable / mode pick sets of the with-replacement law, which distinct draws lack
+    distinct = getattr(cfg.algo, "graph_draws", "replacement") == "distinct"
+    check(
+        not distinct or cfg.eval.graph not in ("most_probable", "mode"),
+        "eval.graph",
+        "scores the with-replacement draws; with algo.graph_draws='distinct' use sample or topk",
+    )
 
 
 def finalize(cfg: Config) -> Config:

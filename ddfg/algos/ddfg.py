@@ -31,7 +31,6 @@ from ddfg.algos.ops import (
     td_loss,
 )
 from ddfg.algos.settings import MaxPlusSettings
-from ddfg.config import ConfigError
 from ddfg.coordination import full_pairwise
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
@@ -164,13 +163,7 @@ class DDFGPolicy(RecurrentPolicy):
         self.maxplus_variant = a.maxplus_variant
         self.hyper_condition = a.hyper_condition
         self.eval_graph = cfg.eval.graph
-        self.draws = a.graph_draws
-        if self.draws == "distinct" and self.eval_graph in ("most_probable", "mode"):
-            # Both pick a set of the with-replacement law; distinct draws have other sets.
-            raise ConfigError(
-                f"config key eval.graph={self.eval_graph!r} scores the with-replacement draws;"
-                " with algo.graph_draws='distinct' use eval.graph=sample or topk"
-            )
+        self.draws = a.graph_draws  # (config validation refuses it with most_probable / mode)
         self.rnn = AgentRNN.of(a, spec)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order

@@ -76,9 +76,8 @@ def test_graph_update_improves_the_ppo_objective(baseline, draws):
 
 @pytest.mark.parametrize("graph", ["most_probable", "mode"])
 def test_distinct_draws_refuse_an_evaluation_graph_of_the_other_law(graph):
-    cfg = C.load_config(None, TINY_HOPP + ["algo.graph_draws=distinct", f"eval.graph={graph}"])
     with pytest.raises(C.ConfigError, match="eval.graph.*graph_draws"):
-        tiny_batch(cfg)
+        C.load_config(None, TINY_HOPP + ["algo.graph_draws=distinct", f"eval.graph={graph}"])
 
 
 @pytest.mark.parametrize("kind", ["random", "full", "none"])

@@ -13,7 +13,8 @@ import sys
 import threading
 import time
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from prometheus_client.parser import text_string_to_metric_families
@@ -42,6 +43,21 @@ def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
+@contextmanager
+def terminal_sigint() -> Iterator[None]:
+    """Processes started inside get SIGINT as a terminal's foreground job has it. When the
+    tests run as a background job (``make test &``), SIGINT is ignored here, an ignored
+    signal is inherited through exec, and a Ctrl-C test's launcher would never see one."""
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:  # a Python handler is reset to SIG_DFL by exec: the child's Python installs its own
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class Proc:
     """A ``python -m launch.cli ...`` process in its own session; output goes to files."""
 
@@ -50,13 +66,14 @@ class Proc:
         self.name, self.args = name, args
         self.out_path, self.err_path = log_dir / f"{name}.out", log_dir / f"{name}.err"
         self._out, self._err = open(self.out_path, "w"), open(self.err_path, "w")
-        self.p = subprocess.Popen(
-            [sys.executable, "-m", "launch.cli", *args],
-            cwd=ROOT,
-            stdout=self._out,
-            stderr=self._err,
-            start_new_session=True,
-        )
+        with terminal_sigint():
+            self.p = subprocess.Popen(
+                [sys.executable, "-m", "launch.cli", *args],
+                cwd=ROOT,
+                stdout=self._out,
+                stderr=self._err,
+                start_new_session=True,
+            )
         self.pid = self.p.pid
         self.t0 = time.monotonic()
 

@@ -248,15 +248,18 @@ class RayHead:
 
 def start_train(renv: RayEnv, args: list[str], log: Path) -> subprocess.Popen:
     """``python -m launch.cli train ...`` in its own session (a Ctrl-C goes to its group)."""
+    from tests.service.helpers import terminal_sigint
+
     f = open(log, "w")
-    return subprocess.Popen(
-        [sys.executable, "-m", "launch.cli", "train", *args],
-        env=renv.env,
-        cwd=ROOT,
-        stdout=f,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
+    with terminal_sigint():
+        return subprocess.Popen(
+            [sys.executable, "-m", "launch.cli", "train", *args],
+            env=renv.env,
+            cwd=ROOT,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
 
 def stop_proc(p: subprocess.Popen) -> None:

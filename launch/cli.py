@@ -246,8 +246,14 @@ def cmd_plot(args) -> int:
 
 
 def cmd_sweep(args) -> int:
+    import signal
+
     from launch.sweep import load_sweep, run_sweep
 
+    def on_term(signum, frame):  # SIGTERM like Ctrl-C: every running run stops, checkpointed
+        raise KeyboardInterrupt  # (a sweep in the background has SIGINT ignored: this is how)
+
+    signal.signal(signal.SIGTERM, on_term)
     sweep = load_sweep(args.config, args.out)
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs in {sweep.out}", flush=True)
     result = run_sweep(

@@ -15,7 +15,8 @@ Each run is ``ddfg train`` in its own process, named ``<label>-<label>-s<seed>``
 file order), with its own ports (so processes-mode runs never collide) and its log beside
 its directory. The sweep resumes: a finished run (its last metrics line at its budget) is
 skipped, an unfinished one resumed with ``--resume``. A run that fails is reported and the
-others go on; the exit status is non-zero if any failed.
+others go on; the exit status is non-zero if any failed. SIGTERM (or Ctrl-C) stops the
+sweep: each running run gets SIGTERM and checkpoints, and the next call resumes it.
 
 On a Ray cluster (``--ray-address ADDR``) each run is a Ray task (one CPU: its learner,
 the ``ddfg train run.mode=ray`` driver) on whichever node Ray picks, and its actors are Ray
@@ -26,11 +27,14 @@ give ``--listen-host 0.0.0.0`` (default: loopback, which pins a run's actors to 
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -224,8 +228,24 @@ def run_sweep(
             if running:
                 pool.wait([job for _, job in running.values()], poll_s)
     finally:  # Ctrl-C: stop what runs (each checkpoints on SIGTERM; the next call resumes)
-        pool.stop([job for _, job in running.values()])
+        with _signals_ignored():  # a second Ctrl-C must not orphan the runs being stopped
+            pool.stop([job for _, job in running.values()])
     return result
+
+
+@contextlib.contextmanager
+def _signals_ignored():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in old:
+        signal.signal(s, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 class _ProcessPool:

@@ -63,3 +63,45 @@ def test_the_example_sweeps_load(name):
     sweep = load_sweep(C.CONFIG_DIR / "sweeps" / f"{name}.yaml")
     assert len({r.name for r in sweep.runs}) == len(sweep.runs) >= 12
     assert all(r.total_env_steps >= 500_000 for r in sweep.runs)
+
+
+@pytest.mark.timeout(120)
+def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
+    # a sweep in the background has SIGINT ignored: SIGTERM is how it is stopped, and it
+    # must not leave its runs going on without it (or kill them without a checkpoint)
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from ddfg.lifecycle import descendants
+    from tests.protocol.helpers import wait_until
+
+    out = tmp_path / "runs"
+    path = sweep_file(tmp_path, 10_000_000, max_parallel=1)
+    log = open(tmp_path / "sweep.log", "w")
+    p = subprocess.Popen(
+        [sys.executable, "-m", "launch.cli", "sweep", "--config", path, "--out", str(out)],
+        cwd=C.CONFIG_DIR.parents[1],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    metrics = out / "vdn-s0" / "metrics.jsonl"
+    try:
+        assert wait_until(
+            lambda: metrics.exists() and any("loss_q" in r for r in read_jsonl(metrics)), 60
+        ), (tmp_path / "sweep.log").read_text()
+        kids = set(descendants(p.pid))
+        assert kids
+        os.kill(p.pid, signal.SIGTERM)
+        code = p.wait(timeout=60)
+    finally:
+        p.kill()
+        log.close()
+    assert code == 130, (tmp_path / "sweep.log").read_text()
+    gone = lambda: not any(os.path.exists(f"/proc/{k}") for k in kids)  # noqa: E731
+    assert wait_until(gone, 10), kids  # no run outlives its sweep
+    assert (out / "vdn-s0" / "checkpoints" / "latest.pt").exists()
+    assert read_jsonl(metrics)[-1].get("final")  # stopped cleanly, not killed
+    assert run_state(out / "vdn-s0", 10_000_000) == "unfinished"
+    assert not (out / "qmix-s0").exists()  # the sweep did not go on to the next run

@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import difflib
 import os
+import re
 import time
 import types
 import typing
@@ -178,6 +179,14 @@ class MetricsConfig:
 
 
 @dataclass
+class LearnerConfig:
+    device: str = "cpu"
+    """Where the learner trains: cpu | cuda | cuda:N. Its networks, optimisers and update
+    batches live there; the replay, the weights it publishes and its checkpoints stay on
+    the CPU, and actors always act on the CPU. cuda: families that declare it (ddfg)."""
+
+
+@dataclass
 class CheckpointConfig:
     every_s: float = 300.0
     keep_q_buffer: bool = False
@@ -193,6 +202,7 @@ class Config:
     transport: TransportConfig = field(default_factory=TransportConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -457,6 +467,15 @@ def validate(cfg: Config) -> None:
     check(rp.updates_per_round >= 1, "replay.updates_per_round", "must be >= 1")
     check(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1")
     check(cfg.eval.every_env_steps >= 1, "eval.every_env_steps", "must be >= 1")
+    dev = cfg.learner.device
+    ok = re.fullmatch(r"cpu|cuda(:\d+)?", dev) is not None
+    check(ok, "learner.device", "must be cpu | cuda | cuda:N")
+    if dev != "cpu":
+        from ddfg import algos  # lazy: the registry imports torch
+
+        devices = algos.get(cfg.algo.name).devices
+        ok = dev.split(":")[0] in devices
+        check(ok, "learner.device", f"algo.name={cfg.algo.name} trains on {' | '.join(devices)}")
     # most_probable / mode pick sets of the with-replacement law, which distinct draws lack
     distinct = getattr(cfg.algo, "graph_draws", "replacement") == "distinct"
     check(

@@ -47,7 +47,7 @@ class Factors:
     def per_factor_at(self, actions: Tensor) -> Tensor:
         """Scaled contribution of each sampled factor at ``actions`` -> ``[G, M]`` (0 if absent)."""
         G = actions.shape[0]
-        out = torch.zeros(G, self.n_factors + 1, dtype=self.unary_cp.dtype)
+        out = torch.zeros(G, self.n_factors + 1, dtype=self.unary_cp.dtype, device=actions.device)
         for d, g in self.groups.items():
             vals = self._group_at(d, g, actions) * self.scale[d].unsqueeze(-1)
             # padding rows go to a spare column M that is dropped
@@ -86,7 +86,8 @@ class Factors:
             w = g.valid.to(self.unary_cp.dtype) * self.scale[d].unsqueeze(-1)
             cp = self.cps[d].detach().clone()
             cp[:, :, 0] *= w.view(*w.shape, 1, 1)
-            if d in (2, 3) and cp.dtype in (torch.float32, torch.float64):
+            numba = cp.device.type == "cpu" and cp.dtype in (torch.float32, torch.float64)
+            if d in (2, 3) and numba:
                 # numba: tables and the merge of repeated sets in one pass, no temporaries
                 from ddfg._maxplus_kernel import dense_merged
 
@@ -127,10 +128,11 @@ def merge_duplicates(
     if F < 2:
         return tables
     first = first_of_set(agents, valid)
-    rows = (first != torch.arange(F)).any(-1).nonzero().squeeze(-1)
+    rows = (first != torch.arange(F, device=agents.device)).any(-1).nonzero().squeeze(-1)
     if rows.numel() == 0:
         return tables
-    if not tables.requires_grad and tables.dtype in (torch.float32, torch.float64):
+    numba = tables.device.type == "cpu" and tables.dtype in (torch.float32, torch.float64)
+    if not tables.requires_grad and numba:
         from ddfg._maxplus_kernel import merge_rows
 
         out = tables if inplace and tables.is_contiguous() else tables.contiguous().clone()
@@ -149,11 +151,11 @@ def first_of_set(agents: Tensor, valid: Tensor) -> Tensor:
     it is the first; padding rows never merge). agents Long[G, F, d] ascending."""
     G, F, d = agents.shape
     if F == 0:
-        return torch.zeros(G, 0, dtype=torch.long)
+        return torch.zeros(G, 0, dtype=torch.long, device=agents.device)
     n = int(agents.max()) + 1
-    weights = n ** torch.arange(d, dtype=torch.long)
+    weights = n ** torch.arange(d, dtype=torch.long, device=agents.device)
     key = (agents * weights).sum(-1)
-    key = torch.where(valid, key, -1 - torch.arange(F).expand(G, F))
+    key = torch.where(valid, key, -1 - torch.arange(F, device=agents.device).expand(G, F))
     return (key.unsqueeze(-1) == key.unsqueeze(-2)).to(torch.uint8).argmax(-1).contiguous()
 
 
@@ -169,12 +171,17 @@ def group(adjacency: Tensor, max_order: int) -> dict[int, FactorGroup]:
 
 
 def _scales(
-    groups: dict[int, FactorGroup], G: int, N: int, mode: str, dtype: torch.dtype
+    groups: dict[int, FactorGroup],
+    G: int,
+    N: int,
+    mode: str,
+    dtype: torch.dtype,
+    device: torch.device | None = None,
 ) -> dict[int, Tensor]:
     counts = {d: g.valid.sum(-1).to(dtype) for d, g in groups.items()}
-    counts[1] = counts.get(1, torch.zeros(G, dtype=dtype)) + N
+    counts[1] = counts.get(1, torch.zeros(G, dtype=dtype, device=device)) + N
     if mode == "sum":
-        return {d: torch.ones(G, dtype=dtype) for d in counts}
+        return {d: torch.ones(G, dtype=dtype, device=device) for d in counts}
     return {d: 1.0 / c.clamp(min=1.0) for d, c in counts.items()}
 
 
@@ -204,7 +211,7 @@ def build_factors(
         unary_cp=heads.cp(h, 1),
         groups=groups,
         cps=cps,
-        scale=_scales(groups, G, N, scaling, h.dtype),
+        scale=_scales(groups, G, N, scaling, h.dtype, h.device),
     )
 
 
@@ -218,7 +225,7 @@ def factor_v(
     """V_tot ``[G]`` and scaled per-factor V_j ``[G, M]`` on the same graphs as Q."""
     G = h.shape[0]
     v_tot = vheads(h, 1).sum(-1) * scale[1]
-    v_j = torch.zeros(G, n_factors + 1, dtype=h.dtype)
+    v_j = torch.zeros(G, n_factors + 1, dtype=h.dtype, device=h.device)
     for d, g in groups.items():
         vals = vheads.of(h, g.agents) * scale[d].unsqueeze(-1) * g.valid
         v_tot = v_tot + vals.sum(-1)

@@ -111,7 +111,7 @@ class AgentRNN(nn.Module):
         return (h_new if self.act_on_raw else self.norm(h_new)), h_new
 
     def initial_state(self, batch: int) -> Tensor:
-        return torch.zeros(batch, self.n_agents, self.hidden_dim)
+        return torch.zeros(batch, self.n_agents, self.hidden_dim, device=self.norm.weight.device)
 
 
 def slotwise_linear(lin: nn.Linear, h: Tensor, agents: Tensor) -> Tensor:

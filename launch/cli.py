@@ -59,6 +59,10 @@ def _check_learner_ports(cfg: C.Config) -> None:
 
     # local mode serves /metrics too, but listens on no transport endpoint
     (check_metrics_port if cfg.run.mode == "local" else check_ports)(cfg)
+    if cfg.learner.device != "cpu" and cfg.run.mode != "ray":  # (a Ray learner: its node's)
+        from learner.learner import learner_device
+
+        learner_device(cfg.learner.device)  # no GPU here: say so before any run dir exists
 
 
 def cmd_train(args) -> int:

@@ -25,7 +25,8 @@ class Learner:
     def __init__(self, cfg, spec: EnvSpec):
         self.cfg, self.spec = cfg, spec
         torch.manual_seed(cfg.run.seed)
-        self.algo = build(cfg, spec)
+        self.device = learner_device(cfg.learner.device)
+        self.algo = build(cfg, spec).to(self.device)
         M = self.algo.n_factors
         rp = cfg.replay
         a = cfg.algo
@@ -106,7 +107,7 @@ class Learner:
             and len(self.graph_buffer) > 0
             and self.algo.graph_active(self.env_steps)
         ):
-            job = self.algo.graph_job(self.graph_buffer.latest())
+            job = self.algo.graph_job(self.graph_buffer.latest().to(self.device))
             if self.algo.concurrent_graph_job:
                 # the job reads a snapshot: run it on the second core beside the Q steps
                 # (torch ops and the max-plus kernel release the GIL)
@@ -114,7 +115,8 @@ class Learner:
                     self._pool = ThreadPoolExecutor(1, thread_name_prefix="graph-update")
                 running = self._pool.submit(job)
         for _ in range(rp.updates_per_round):
-            for k, v in self.algo.update(self.q_replay.sample(rp.batch_episodes)).items():
+            batch = self.q_replay.sample(rp.batch_episodes).to(self.device)
+            for k, v in self.algo.update(batch).items():
                 stats.setdefault(k, []).append(v)
             self.updates += 1
         if job is not None:
@@ -178,6 +180,24 @@ class Learner:
             self.graph_buffer.load_state_dict(s["graph_buffer"])
         if "q_buffer" in s:
             self.q_replay.load_state_dict(s["q_buffer"])
+
+
+def learner_device(name: str) -> torch.device:
+    """``learner.device`` as a torch device; ValueError naming the key where this machine
+    has no such device (the learner process says so in one line and exits)."""
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"learner.device={name}: torch sees no CUDA device here "
+                f"(torch {torch.__version__}, CUDA build: {torch.version.cuda or 'none'})"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"learner.device={name}: this machine has {torch.cuda.device_count()} "
+                "CUDA device(s)"
+            )
+    return device
 
 
 def _rng_state(rng: np.random.Generator) -> dict:

@@ -71,7 +71,8 @@ class Policy(torch.nn.Module):
         self.load_state_dict(state, strict=True)
 
     def weights(self) -> dict[str, Tensor]:
-        return {k: v.detach().clone() for k, v in self.state_dict().items()}
+        """Copies of the state dict, on the CPU (what actors load, wherever this trains)."""
+        return {k: v.detach().to("cpu", copy=True) for k, v in self.state_dict().items()}
 
 
 class RecurrentPolicy(Policy):
@@ -132,9 +133,22 @@ class Algorithm:
 
     name: str = "?"
     uses_graph_buffer: bool = False
+    # the device types its update runs on (``learner.device``); families whose update has
+    # only been written for the CPU leave this as it is, and config validation says so
+    devices: tuple[str, ...] = ("cpu",)
+    device = torch.device("cpu")
 
     def __init__(self, cfg, spec):
         self.cfg, self.spec = cfg, spec
+
+    def to(self, device: torch.device | str) -> Algorithm:
+        """Move every network (online and target) to ``device``, in place: parameters keep
+        their identity, so optimisers made in ``__init__`` go on stepping them."""
+        self.device = torch.device(device)
+        for v in vars(self).values():
+            if isinstance(v, torch.nn.Module):
+                v.to(self.device)
+        return self
 
     @property
     def n_factors(self) -> int:

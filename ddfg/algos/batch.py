@@ -84,6 +84,15 @@ class Batch:
             if getattr(self, f.name) is not None
         }
 
+    def to(self, device: torch.device | str) -> Batch:
+        """This batch on ``device`` (itself when it is there already)."""
+        device = torch.device(device)
+        if self.obs.device == device:
+            return self
+        return dataclasses.replace(
+            self, **{k: v.to(device, non_blocking=True) for k, v in self.tensors().items()}
+        )
+
     def replace(self, **changes) -> Batch:
         """A copy with some fields changed (checked again)."""
         return dataclasses.replace(self, **changes)

@@ -359,6 +359,7 @@ def graph_loss(
 @register("ddfg", settings=DDFGSettings)
 class DDFG(Algorithm):
     uses_graph_buffer = True
+    devices = ("cpu", "cuda")  # on cuda: the torch max-plus, dense tables built by torch
 
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
@@ -479,7 +480,7 @@ class DDFG(Algorithm):
         M = batch.adjacency.shape[-1]
         h, groups, f = self._factors(rnn, heads, batch)
         # max-plus on the acted-on steps only (steps t < T within the episode)
-        acted = torch.zeros(B, T1, dtype=torch.bool)
+        acted = torch.zeros(B, T1, dtype=torch.bool, device=batch.mask.device)
         acted[:, : T1 - 1] = batch.mask.bool()
         u = greedy_where(self.net.greedy, f, batch.avail.reshape(B * T1, N, -1), acted.reshape(-1))
         q_j = f.per_factor_at(u)

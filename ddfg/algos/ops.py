@@ -30,7 +30,8 @@ def pick(q: Tensor, actions: Tensor) -> Tensor:
 def prev_actions(actions: Tensor) -> Tensor:
     """actions Long[B, T, N] -> previous actions Long[B, T+1, N] (-1 at t=0)."""
     B, _, N = actions.shape
-    return torch.cat([torch.full((B, 1, N), -1, dtype=actions.dtype), actions], dim=1)
+    first = torch.full((B, 1, N), -1, dtype=actions.dtype, device=actions.device)
+    return torch.cat([first, actions], dim=1)
 
 
 def bootstrap_steps(mask: Tensor) -> Tensor:
@@ -51,7 +52,7 @@ def greedy_where(greedy, f, avail: Tensor, where: Tensor) -> Tensor:
     ``where`` Bool[G] holds, action 0 elsewhere (max-plus is the costly part: run it only
     where it is read)."""
     rows = where.nonzero().squeeze(1)
-    u = torch.zeros(avail.shape[:2], dtype=torch.long)
+    u = torch.zeros(avail.shape[:2], dtype=torch.long, device=avail.device)
     u[rows] = greedy(f.rows(rows), avail[rows])
     return u
 

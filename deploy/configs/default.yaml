@@ -63,3 +63,5 @@ metrics:
 checkpoint:
   every_s: 300
   keep_q_buffer: false
+learner:
+  device: cpu                # cpu | cuda | cuda:N: where the learner trains (actors: CPU)

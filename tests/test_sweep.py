@@ -69,6 +69,7 @@ def test_the_example_sweeps_load(name):
 def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
     # a sweep in the background has SIGINT ignored: SIGTERM is how it is stopped, and it
     # must not leave its runs going on without it (or kill them without a checkpoint)
+    import contextlib
     import os
     import signal
     import subprocess
@@ -87,6 +88,7 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
         stderr=subprocess.STDOUT,
     )
     metrics = out / "vdn-s0" / "metrics.jsonl"
+    kids: set[int] = set()
     try:
         assert wait_until(
             lambda: metrics.exists() and any("loss_q" in r for r in read_jsonl(metrics)), 60
@@ -96,8 +98,12 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
         os.kill(p.pid, signal.SIGTERM)
         code = p.wait(timeout=60)
     finally:
+        left = kids | set(descendants(p.pid))  # (before the kill: orphans are no one's)
         p.kill()
         log.close()
+        for k in left:  # a sweep that failed this must not leak its runs
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(k, signal.SIGKILL)
     assert code == 130, (tmp_path / "sweep.log").read_text()
     gone = lambda: not any(os.path.exists(f"/proc/{k}") for k in kids)  # noqa: E731
     assert wait_until(gone, 10), kids  # no run outlives its sweep

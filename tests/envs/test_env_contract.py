@@ -50,3 +50,31 @@ def test_the_contract_rejects_what_lacks_it():
         def alive(self): ...
 
     assert not isinstance(NoStep(), BatchEnv)
+
+
+def test_the_teams_game_pays_each_team_its_own_relative_overgeneralisation_payoff():
+    # the structured game of docs/fidelity.md §4.5: 9 agents in 3 teams of 3
+    import itertools
+
+    from ddfg.envs.matrix_game import BatchMatrixGame
+
+    teams = [[0, 1, 2], [3, 4, 5], [6, 7, 8]]
+    env = BatchMatrixGame(1, n_agents=9, n_actions=2, optimum=5, cost=10, teams=teams)
+
+    def brute(u) -> float:
+        total = 0.0
+        for t in teams:
+            k = sum(u[i] == 0 for i in t)
+            total += 5.0 if k == 3 else (-10.0 * k if k else 0.0)
+        return total
+
+    joint = np.array(list(itertools.product((0, 1), repeat=9)))
+    got = BatchMatrixGame(len(joint), n_agents=9, n_actions=2, cost=10, teams=teams).payoff(joint)
+    np.testing.assert_array_equal(got, [brute(u) for u in joint])
+    assert got.max() == 15 and brute([1] * 9) == 0
+    env.reset()
+    assert env.step(np.zeros((1, 9), dtype=np.int64))[3][0] == 15
+    with pytest.raises(ValueError, match=r"team \[0, 0\]: needs distinct agents"):
+        BatchMatrixGame(1, n_agents=9, teams=[[0, 0]])
+    with pytest.raises(ValueError, match="not both"):
+        BatchMatrixGame(1, n_agents=9, team=[0], teams=[[1]])

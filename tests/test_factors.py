@@ -433,3 +433,63 @@ def test_graph_tables_from_the_numba_pass_equal_dense_then_merge(rank, dtype):
         ref = merge_duplicates(grp.agents, grp.valid, FactorHeads.dense(cp))
         assert (first_of_set(grp.agents, grp.valid) != torch.arange(grp.valid.shape[1])).any()
         torch.testing.assert_close(fg.tables[d], ref, rtol=1e-5, atol=1e-6)
+
+
+# ------------------------------------------------------- interaction strength (graph_advantage)
+
+
+def lstsq_residual(table: np.ndarray) -> np.ndarray:
+    """The table minus its least-squares fit by mu + sum_i m_i(u_i), by solving the normal
+    equations of a one-hot design (written independently of interaction_residual)."""
+    shape = table.shape
+    rows = list(itertools.product(*[range(a) for a in shape]))
+    cols = [(i, a) for i, n in enumerate(shape) for a in range(n)]
+    X = np.array([[1.0] + [float(u[i] == a) for i, a in cols] for u in rows])
+    y = np.array([table[u] for u in rows])
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    return (y - X @ coef).reshape(shape)
+
+
+@pytest.mark.parametrize("shape", [(2, 3), (4, 4), (2, 3, 2), (3, 3, 3)])
+@pytest.mark.parametrize("seed", range(4))
+def test_interaction_residual_is_the_least_squares_remainder(shape, seed):
+    from ddfg.factors import interaction_residual
+
+    rng = np.random.default_rng(seed)
+    table = rng.normal(size=shape)
+    got = interaction_residual(torch.from_numpy(table)[None, None], len(shape))[0, 0].numpy()
+    np.testing.assert_allclose(got, lstsq_residual(table), atol=1e-10)
+    # a sum of one-agent terms has no interaction, whatever the terms
+    additive = sum(
+        rng.normal(size=n).reshape([n if j == i else 1 for j in range(len(shape))])
+        for i, n in enumerate(shape)
+    )
+    additive = np.broadcast_to(additive, shape) + 3.0
+    zero = interaction_residual(torch.from_numpy(additive.copy())[None], len(shape))
+    assert float(zero.abs().max()) < 1e-10
+
+
+@pytest.mark.parametrize("seed", SEEDS[:8])
+def test_factors_interaction_is_each_factors_scaled_rms_remainder(seed):
+    heads, h, adj, dmax, _ = random_case(seed)
+    f = build_factors(heads, h, adj, max_order=dmax, scaling="mean")
+    got = f.interaction()
+    G, N, M = adj.shape
+    A = heads.n_actions
+    assert got.shape == (G, M)
+    with torch.no_grad():
+        for g in range(G):
+            orders = adj[g].sum(0)
+            for j, agents in enumerate(columns(adj[g])):
+                d = len(agents)
+                if d < 2:  # empty or order 1: nothing joint to represent
+                    assert float(got[g, j]) == 0.0
+                    continue
+                table = np.zeros([A] * d)
+                for u in itertools.product(range(A), repeat=d):
+                    ug = torch.zeros(N, dtype=torch.long)
+                    ug[list(agents)] = torch.tensor(u)
+                    table[u] = brute_factor(heads, h[g], agents, ug)
+                w = 1.0 / int((orders == d).sum())
+                want = w * np.sqrt((lstsq_residual(table) ** 2).mean())
+                assert float(got[g, j]) == pytest.approx(want, rel=1e-8, abs=1e-12)

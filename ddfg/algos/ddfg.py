@@ -96,6 +96,11 @@ class DDFGSettings(MaxPlusSettings):
     graph_baseline: Literal["batch", "order"] = "batch"
     """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
     the factors of the same order (no preference for an order by its heads' scale)."""
+    graph_advantage: Literal["value", "interaction"] = "value"
+    """What the graph update rewards a sampled factor for: value (the paper: per-factor GAE
+    of Q_j at the greedy joint action minus V_j) | interaction (its table's interaction
+    strength, ``Factors.interaction``, standardised over the batch: sets whose agents'
+    payoff is not a sum of one-agent terms, which only a factor can represent)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -323,6 +328,14 @@ def factor_advantages(
     return adv / (std + 1e-8)
 
 
+def standardised(x: Tensor, mask: Tensor) -> Tensor:
+    """x [B, T, M], mask [B, T] -> x centred on its mean and divided by its std over the
+    valid steps' factors (0 where the std is 0)."""
+    valid = mask.unsqueeze(-1).expand_as(x)
+    x = x - masked_mean(x, valid)
+    return x / (masked_mean(x.pow(2), valid).sqrt() + 1e-8)
+
+
 def graph_loss(
     probs: Tensor,
     adjacency: Tensor,
@@ -498,10 +511,18 @@ class DDFG(Algorithm):
         B, T1, N = batch.obs.shape[:3]
         T = T1 - 1
         mask = batch.mask.float()
-        h, q_j, v_j = self.factor_values(batch, q_nets)
+        if a.graph_advantage == "interaction":
+            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
+            with torch.no_grad():
+                h, _, f = self._factors(rnn, heads, batch)
+                strength = f.interaction().reshape(B, T1, -1)[:, :T]
+                adv = standardised(strength, mask)
+        else:
+            h, q_j, v_j = self.factor_values(batch, q_nets)
+            with torch.no_grad():
+                order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
+                adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
         with torch.no_grad():
-            order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
-            adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
             # the valid steps as rows, once: the epochs never touch padding or step T
             valid = batch.mask.bool()  # [B, T]
             h = h.reshape(B, T1, N, -1)[:, :T][valid]

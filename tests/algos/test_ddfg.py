@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ddfg import config as C
+from ddfg.algos.ops import prev_actions
 from ddfg.records import read_jsonl
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
@@ -50,13 +51,21 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
 
 
 @pytest.mark.parametrize(
-    "baseline, draws", [("batch", "replacement"), ("order", "replacement"), ("batch", "distinct")]
+    "baseline, draws, advantage",
+    [
+        ("batch", "replacement", "value"),
+        ("order", "replacement", "value"),
+        ("batch", "distinct", "value"),
+        ("batch", "replacement", "interaction"),
+        ("batch", "distinct", "interaction"),
+    ],
 )
-def test_graph_update_improves_the_ppo_objective(baseline, draws):
+def test_graph_update_improves_the_ppo_objective(baseline, draws, advantage):
     cfg = C.load_config(
         None,
         TINY_HOPP
-        + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}", f"algo.graph_draws={draws}"],
+        + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}", f"algo.graph_draws={draws}"]
+        + [f"algo.graph_advantage={advantage}"],
     )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
@@ -300,3 +309,58 @@ def test_graph_entropy_target_moves_the_bonus_weight_and_is_checkpointed():
     assert coefs["none"] == 0.01
     assert coefs["high"] > 0.01 * math.exp(0.05 * 2.0)  # entropy <= ln 4 = 1.39, target 5
     assert coefs["low"] < 0.01
+
+
+def test_interaction_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff():
+    """With ``algo.graph_advantage=interaction`` the graph update raises the probability of
+    the agents whose factor table is not additive. The order-2 head is made to give
+    agents 0 and 1 (and only them) a joint payoff: a rank-1 table whose slots are large
+    where both hidden states carry a marker."""
+    cfg = C.load_config(
+        None,
+        TINY_HOPP
+        + ["algo.graph_policy=learned", "algo.lr_graph=0.01", "algo.graph_draws=distinct"]
+        + ["algo.max_order=2", "algo.graph_advantage=interaction", "algo.n_factors=3"],
+    )
+    torch.manual_seed(0)
+    algo, batch = tiny_batch(cfg, store_logp=True)
+    N = batch.obs.shape[2]
+    marker = torch.zeros(N)
+    marker[:2] = 1.0
+
+    class Marked(torch.nn.Module):  # the online RNN with a last unit = "agent 0 or 1"
+        def __init__(self, rnn):
+            super().__init__()
+            self.rnn = rnn
+
+        def forward(self, obs, prev):
+            h = self.rnn(obs, prev)
+            h = h.clone()
+            h[..., -1] = marker.to(h.dtype)
+            return h
+
+    heads = algo.net.heads
+    head, K, A = heads.heads[1], heads.rank, heads.n_actions
+    H = head.in_features // 2
+    c = torch.zeros(K, A)
+    c[:, 0], c[:, 1] = 5.0, -5.0
+    with torch.no_grad():  # slot k of a pair = c times the marker of its k-th agent
+        head.weight.zero_()
+        head.bias.zero_()
+        head.weight[: K * A, H - 1] = c.reshape(-1)
+        head.weight[K * A :, 2 * H - 1] = c.reshape(-1)
+    rnn = Marked(algo.net.rnn)
+
+    def pair_01(probs):  # mean probability mass of agents 0 and 1 per factor
+        return float(probs[..., :2, :].sum(-2).mean().detach())
+
+    valid = batch.mask.bool()
+    T = batch.mask.shape[1]
+    h_all = rnn(batch.obs, prev_actions(batch.actions))[:, :T][valid]
+    state, alive = batch.state[:, :T][valid], batch.alive[:, :T][valid]
+    before = pair_01(algo.net.graph_probs(h_all, state, alive))
+    for _ in range(5):
+        algo.graph_update(batch, q_nets=(rnn, algo.net.heads, algo.vheads))
+    after = pair_01(algo.net.graph_probs(h_all, state, alive))
+    assert before == pytest.approx(0.5)  # uniform over 4 agents
+    assert after > 0.8  # (the value advantage on the same batch: 0.56)

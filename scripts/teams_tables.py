@@ -1,0 +1,97 @@
+"""Do a trained teams-game network's factor tables hold the teams' joint payoff? For each
+run: the interaction strength (``Factors.interaction``, Q_tot units) and the graph update's
+value score q_j - v_j of team triples against other triples, on 256 exploratory one-step
+episodes whose graphs are replaced by 25 uniform distinct triples (so that teams appear
+whatever the run's own graph policy does). docs/fidelity.md §4.5.
+
+    python scripts/teams_tables.py runs/t3-learned-s0 runs/t3-random-s0 [--episodes 256]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from ddfg import config as C  # noqa: E402
+from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
+from ddfg.rollout import ActorWorker  # noqa: E402
+from learner import checkpoint as ckpt  # noqa: E402
+from learner.learner import Learner  # noqa: E402
+
+
+def uniform_triples(shape, rng) -> np.ndarray:
+    """Bool[B, T+1, N, M]: each factor 3 distinct agents drawn uniformly, the same at every step."""
+    B, T1, N, M = shape
+    adj = np.zeros((B, N, M), dtype=bool)
+    for b in range(B):
+        for j in range(M):
+            adj[b, rng.choice(N, 3, replace=False), j] = True
+    return np.repeat(adj[:, None], T1, axis=1)
+
+
+@torch.no_grad()
+def tables(run_dir: Path, n_episodes: int, seed: int = 1) -> dict:
+    state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
+    cfg = C.from_dict(C.with_defaults(state["config"]))
+    teams = [frozenset(t) for t in (cfg.env.kwargs or {}).get("teams") or []]
+    if not teams:
+        raise SystemExit(f"{run_dir}: its env has no teams (env.kwargs.teams)")
+    learner = Learner(cfg, env_spec(cfg))
+    algo = learner.algo
+    algo.load_state_dict(state["learner"]["algo"])
+    worker = ActorWorker(
+        make_batch_env(cfg.env, n_episodes, seed),
+        algo.make_policy(),
+        seed=seed,
+        epsilon=lambda _: 1.0,
+    )
+    episodes: list = []
+    while len(episodes) < n_episodes:
+        episodes += worker.step()
+    for ep in episodes:
+        learner.insert(ep)
+    batch = learner.q_replay.sample(n_episodes)
+    adj = uniform_triples(tuple(batch.adjacency.shape), np.random.default_rng(seed))
+    batch = dataclasses.replace(batch, adjacency=torch.as_tensor(adj))
+    B, T1 = batch.obs.shape[:2]
+    _, _, f = algo._factors(algo.net.rnn, algo.net.heads, batch)
+    inter = f.interaction().reshape(B, T1, -1)[:, 0].numpy()
+    _, q_j, v_j = algo.factor_values(batch)
+    score = (q_j - v_j)[:, 0].numpy()
+    a0 = adj[:, 0]
+    is_team = np.array(
+        [
+            [frozenset(np.flatnonzero(a0[b, :, j]).tolist()) in teams for j in range(a0.shape[-1])]
+            for b in range(B)
+        ]
+    )
+    return {
+        "run": str(run_dir),
+        "team_factors": int(is_team.sum()),
+        "interaction_team": float(inter[is_team].mean()),
+        "interaction_other": float(inter[~is_team].mean()),
+        "score_team": float(score[is_team].mean()),
+        "score_other": float(score[~is_team].mean()),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--episodes", type=int, default=256)
+    args = ap.parse_args(argv)
+    for r in args.runs:
+        print(json.dumps(tables(r, args.episodes)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

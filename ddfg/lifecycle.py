@@ -144,7 +144,16 @@ def _reaper_main(parent_pid: int, what: str, every_s: float = 0.5, grace_s: floa
         row = _proc_table().get(p)
         return row is not None and row[1] == seen[p]
 
+    def adopt() -> None:
+        # what the seen processes started since the last snapshot (Ray's raylet spawns
+        # workers and agents as its driver dies): theirs too, while their parent lives
+        table = _proc_table()
+        for p in list(seen):
+            if p in table and table[p][1] == seen[p]:
+                seen.update((c, t) for c, t in descendants(p, table).items() if c != me)
+
     for sig, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 0.0)):
+        adopt()
         for p in [p for p in seen if still(p)]:
             try:
                 os.kill(p, sig)

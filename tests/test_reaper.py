@@ -1,0 +1,77 @@
+"""ddfg.lifecycle's reaper: when its parent dies, it ends what the parent started, including
+processes those started after its last snapshot (a raylet spawning workers as its driver
+dies)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# The child: ignores SIGTERM and, once its parent is gone (after the reaper's last
+# snapshot), starts a grandchild and writes its pid to the file argv[2].
+CHILD = """
+import os, signal, subprocess, sys, time
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+parent = int(sys.argv[1])
+while os.getppid() == parent:
+    time.sleep(0.01)
+g = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+open(sys.argv[2] + ".tmp", "w").write(str(g.pid))
+os.rename(sys.argv[2] + ".tmp", sys.argv[2])
+time.sleep(120)
+"""
+
+# The parent: starts a reaper and the child, prints both pids and dies.
+PARENT = """
+import os, subprocess, sys, time
+quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+code = "from ddfg.lifecycle import _reaper_main; "
+code += f"_reaper_main({os.getpid()}, 'test', every_s=0.5, grace_s=1.0)"
+reaper = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, **quiet)
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1], str(os.getpid()), sys.argv[2]],
+                         **quiet)
+time.sleep(1.5)  # the reaper has seen the child in a snapshot
+print(reaper.pid, child.pid, flush=True)
+os._exit(0)
+"""
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the reaper is Linux-only")
+def test_the_reaper_ends_a_grandchild_born_after_its_last_snapshot(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    pidfile = tmp_path / "grandchild.pid"
+    out = subprocess.run(
+        [sys.executable, "-c", PARENT, CHILD, str(pidfile)],
+        capture_output=True, text=True, timeout=60, env=env,
+    )  # fmt: skip
+    reaper, child = (int(x) for x in out.stdout.split())
+    grand = None
+    try:
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and grand is None:
+            grand = int(pidfile.read_text()) if pidfile.exists() else None
+            time.sleep(0.05)
+        assert grand is not None, "the child never started its grandchild"
+        while time.monotonic() < deadline and (alive(child) or alive(grand)):
+            time.sleep(0.1)
+        assert not alive(child), "the reaper left the child it saw"
+        assert not alive(grand), "the reaper left the grandchild born after its snapshot"
+    finally:
+        for p in (child, grand, reaper):
+            if p is not None and alive(p):
+                os.kill(p, 9)

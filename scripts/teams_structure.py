@@ -26,12 +26,18 @@ from ddfg.rollout import ActorWorker  # noqa: E402
 from learner import checkpoint as ckpt  # noqa: E402
 
 
-def structure(run_dir: Path, n_envs: int, greedy_graph: bool, seed: int = 12345) -> dict:
+def load_teams_run(run_dir: Path):
+    """A teams-game run's last checkpoint -> (state, config, its teams as frozensets)."""
     state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
     cfg = C.from_dict(C.with_defaults(state["config"]))
     teams = [frozenset(t) for t in (cfg.env.kwargs or {}).get("teams") or []]
     if not teams:
         raise SystemExit(f"{run_dir}: its env has no teams (env.kwargs.teams)")
+    return state, cfg, teams
+
+
+def structure(run_dir: Path, n_envs: int, greedy_graph: bool, seed: int = 12345) -> dict:
+    state, cfg, teams = load_teams_run(run_dir)
     algo = build(cfg, env_spec(cfg))
     algo.load_state_dict(state["learner"]["algo"])
     env = make_batch_env(cfg.env, n_envs, seed)

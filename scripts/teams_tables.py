@@ -19,11 +19,12 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ddfg import config as C  # noqa: E402
+from teams_structure import load_teams_run  # noqa: E402
+
 from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
 from ddfg.rollout import ActorWorker  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
 from learner.learner import Learner  # noqa: E402
 
 
@@ -39,11 +40,7 @@ def uniform_triples(shape, rng) -> np.ndarray:
 
 @torch.no_grad()
 def tables(run_dir: Path, n_episodes: int, seed: int = 1) -> dict:
-    state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
-    cfg = C.from_dict(C.with_defaults(state["config"]))
-    teams = [frozenset(t) for t in (cfg.env.kwargs or {}).get("teams") or []]
-    if not teams:
-        raise SystemExit(f"{run_dir}: its env has no teams (env.kwargs.teams)")
+    state, cfg, teams = load_teams_run(run_dir)
     learner = Learner(cfg, env_spec(cfg))
     algo = learner.algo
     algo.load_state_dict(state["learner"]["algo"])

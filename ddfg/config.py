@@ -110,6 +110,13 @@ class AlgoConfig(Settings):
     epsilon_start: float = 1.0
     epsilon_finish: float = 0.05
     epsilon_anneal_steps: int = 50_000
+    explore_bias_std: float = 0.0
+    """Per-episode action-bias exploration in the training actors (0: off): at each episode
+    start every env draws z ~ N(0, 1) per action, shared by its agents and held for the
+    whole episode; acting adds explore_bias_std * z * (the spread of the agents' utilities
+    over their available actions, this step) to each agent's utility before the joint
+    maximisation. An episode thus leans consistently towards some actions (say, catching
+    whenever it can), which per-step epsilon never does. Evaluation never uses it."""
     target_update_episodes: int = 200
     reward_normalisation: bool = True
     reward_norm_mode: Literal["running_scale", "replay_standardise"] = "running_scale"
@@ -129,6 +136,7 @@ class AlgoConfig(Settings):
             "epsilon_start",
             "need 0 <= epsilon_finish <= epsilon_start <= 1",
         )
+        self.need(self.explore_bias_std >= 0, "explore_bias_std", "must be >= 0 (0: off)")
 
 
 @dataclass
@@ -476,6 +484,11 @@ def validate(cfg: Config) -> None:
         devices = algos.get(cfg.algo.name).devices
         ok = dev.split(":")[0] in devices
         check(ok, "learner.device", f"algo.name={cfg.algo.name} trains on {' | '.join(devices)}")
+    if cfg.algo.explore_bias_std > 0:
+        from ddfg import algos  # lazy: the registry imports torch
+
+        ok = algos.get(cfg.algo.name).supports_action_bias
+        check(ok, "algo.explore_bias_std", f"algo.name={cfg.algo.name} does not support it")
     # most_probable / mode pick sets of the with-replacement law, which distinct draws lack
     distinct = getattr(cfg.algo, "graph_draws", "replacement") == "distinct"
     check(

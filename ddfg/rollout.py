@@ -42,15 +42,19 @@ class ActorWorker:
         epsilon: Callable[[int], float] | float = 0.0,
         greedy_graph: bool = False,
         stagger: bool = False,
+        explore_bias: float = 0.0,
     ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
         envs end their episodes spread over time, not all in the same step: the learner
-        then gets a steady stream and trains on fresher episodes (lower policy lag)."""
+        then gets a steady stream and trains on fresher episodes (lower policy lag).
+        ``explore_bias``: ``algo.explore_bias_std``; each env's z [A] is drawn at each of its
+        episode starts (0: no draws, the streams as without it)."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
         self.epsilon = epsilon if callable(epsilon) else (lambda _s, e=float(epsilon): e)
         self.greedy_graph = greedy_graph
+        self.explore_bias = float(explore_bias)
         self.gen = torch.Generator().manual_seed(seed)
         B, N, L = env.n_envs, env.n_agents, env.episode_limit
         M = policy.n_factors
@@ -79,6 +83,13 @@ class ActorWorker:
         self.hidden = self.policy.initial_state(self.B)
         self.prev = torch.full((self.B, self.N), -1, dtype=torch.long)
         self.t[:] = 0
+        self.bias_z = self._draw_bias(self.B)
+
+    def _draw_bias(self, n: int) -> torch.Tensor | None:
+        """z [n, A] ~ N(0, 1) for n episode starts, or None when the bias is off."""
+        if self.explore_bias <= 0:
+            return None
+        return torch.randn(n, self.env.n_actions, generator=self.gen)
 
     def set_weights(self, tensors: dict, version: int, global_env_steps: int | None = None):
         """Apply published weights (between steps)."""
@@ -96,6 +107,7 @@ class ActorWorker:
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
         eps = self.epsilon(self.global_env_steps)
+        bias = {} if self.bias_z is None else {"action_bias": self.explore_bias * self.bias_z}
         out = self.policy.act(
             self.obs,
             self.state,
@@ -106,6 +118,7 @@ class ActorWorker:
             epsilon=eps,
             greedy_graph=self.greedy_graph,
             generator=self.gen,
+            **bias,
         )
         actions = out.actions.numpy()
         all_envs = np.arange(self.B)
@@ -169,6 +182,8 @@ class ActorWorker:
         self.hidden[d] = self.policy.initial_state(len(done))
         self.prev[d] = -1
         self.t[done] = 0
+        if self.bias_z is not None:
+            self.bias_z[d] = self._draw_bias(len(done))
         return episodes
 
     def _finish(self, i: int, terminated: bool) -> EpisodeRecord:
@@ -300,4 +315,5 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
         seed=seed,
         epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
         stagger=cfg.run.stagger_episodes,
+        explore_bias=a.explore_bias_std,
     )

@@ -37,6 +37,18 @@ def epsilon_greedy(
     return torch.where(explore, random, greedy)
 
 
+def relative_action_bias(utilities: Tensor, avail: Tensor, z: Tensor) -> Tensor:
+    """utilities [B, N, A], avail Bool[B, N, A], z [B, A] -> the bias [B, N, A] to add:
+    z scaled by each env's spread of utilities (the mean over its agents of the std over
+    available actions), so that a bias std means the same whatever the scale of Q."""
+    a = avail.to(utilities.dtype)
+    n = a.sum(-1).clamp(min=1)
+    mean = (utilities * a).sum(-1) / n
+    var = (((utilities - mean.unsqueeze(-1)) ** 2) * a).sum(-1) / n
+    spread = var.sqrt().mean(-1)  # [B]
+    return (spread.unsqueeze(-1) * z).unsqueeze(1).expand_as(utilities)
+
+
 class Policy(torch.nn.Module):
     """What an actor runs. Subclasses implement ``act``."""
 
@@ -58,9 +70,12 @@ class Policy(torch.nn.Module):
         epsilon: float = 0.0,
         greedy_graph: bool = False,
         generator: torch.Generator | None = None,
+        action_bias: Tensor | None = None,
     ) -> ActOut:
         """obs [B,N,O], state [B,S], avail Bool[B,N,A], alive Bool[B,N], prev_actions Long[B,N]
-        (-1 at an episode's first step), hidden from ``initial_state`` or the last call."""
+        (-1 at an episode's first step), hidden from ``initial_state`` or the last call.
+        ``action_bias`` [B, A] (``algo.explore_bias_std`` x z): see ``relative_action_bias``;
+        only families with ``Algorithm.supports_action_bias`` take it."""
         raise NotImplementedError
 
     def load_weights(self, tensors: dict[str, np.ndarray | Tensor]) -> None:
@@ -92,9 +107,12 @@ class RecurrentPolicy(Policy):
         epsilon=0.0,
         greedy_graph=False,
         generator=None,
+        action_bias=None,
     ) -> ActOut:
         h, hidden = self.rnn.step(torch.as_tensor(obs), torch.as_tensor(prev_actions), hidden)
         avail = torch.as_tensor(avail, dtype=torch.bool)
+        # only the families that take a bias see the keyword
+        extra = {} if action_bias is None else {"action_bias": action_bias}
         actions, adj, logp = self.decide(
             h,
             torch.as_tensor(state),
@@ -103,6 +121,7 @@ class RecurrentPolicy(Policy):
             epsilon=epsilon,
             greedy_graph=greedy_graph,
             generator=generator,
+            **extra,
         )
         B, N = actions.shape
         if adj is None:
@@ -137,6 +156,8 @@ class Algorithm:
     # only been written for the CPU leave this as it is, and config validation says so
     devices: tuple[str, ...] = ("cpu",)
     device = torch.device("cpu")
+    # whether its policy's ``decide`` takes ``action_bias`` (``algo.explore_bias_std``)
+    supports_action_bias: bool = False
 
     def __init__(self, cfg, spec):
         self.cfg, self.spec = cfg, spec

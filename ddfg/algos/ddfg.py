@@ -13,14 +13,14 @@ from __future__ import annotations
 import copy
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, relative_action_bias
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import (
     gae,
@@ -239,19 +239,27 @@ class DDFGPolicy(RecurrentPolicy):
             heads or self.heads, h, adjacency, max_order=self.max_order, scaling=self.scaling
         )
 
-    def greedy(self, f: Factors, avail: Tensor, *, acting: bool = False) -> Tensor:
+    def greedy(
+        self, f: Factors, avail: Tensor, *, acting: bool = False, bias: Tensor | None = None
+    ) -> Tensor:
         """Joint actions by max-plus; ``acting``: for the actors' (and evaluation's) choice,
-        where ``maxplus_variant=paper_code_acting`` uses the released code's variant."""
+        where ``maxplus_variant=paper_code_acting`` uses the released code's variant;
+        ``bias`` [B, A]: exploration's per-episode action bias (``relative_action_bias``)."""
+        graph = f.graph(avail)
+        if bias is not None:
+            graph = replace(
+                graph, unary=graph.unary + relative_action_bias(graph.unary, avail, bias)
+            )
         v = self.maxplus_variant
         if v == "paper_code" or (acting and v == "paper_code_acting"):
-            actions, _ = max_plus_paper_code(f.graph(avail), iterations=self.iterations)
+            actions, _ = max_plus_paper_code(graph, iterations=self.iterations)
             return actions
-        actions, _ = max_plus(f.graph(avail), iterations=self.iterations, damping=self.damping)
+        actions, _ = max_plus(graph, iterations=self.iterations, damping=self.damping)
         return actions
 
-    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator, action_bias=None):
         adj, logp = self.sample_graph(h, state, alive, greedy=greedy_graph, generator=generator)
-        actions = self.greedy(self.factors(h, adj), avail, acting=True)
+        actions = self.greedy(self.factors(h, adj), avail, acting=True, bias=action_bias)
         return epsilon_greedy(actions, avail, epsilon, generator), adj, logp
 
 
@@ -372,6 +380,7 @@ def graph_loss(
 @register("ddfg", settings=DDFGSettings)
 class DDFG(Algorithm):
     uses_graph_buffer = True
+    supports_action_bias = True
     devices = ("cpu", "cuda")  # on cuda: the torch max-plus, dense tables built by torch
 
     def __init__(self, cfg, spec):

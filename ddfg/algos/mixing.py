@@ -24,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, relative_action_bias
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
 from ddfg.config import AlgoConfig
@@ -82,8 +82,11 @@ class AgentQPolicy(RecurrentPolicy):
         h = self.rnn(obs, prev)
         return h, self.q_values(h)
 
-    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator):
-        actions = masked_argmax(self.q_values(h), avail)
+    def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator, action_bias=None):
+        q = self.q_values(h)
+        if action_bias is not None:
+            q = q + relative_action_bias(q, avail, action_bias)
+        actions = masked_argmax(q, avail)
         return epsilon_greedy(actions, avail, epsilon, generator), None, None
 
 
@@ -126,6 +129,7 @@ class Step:
 
 
 class MixingAlgorithm(Algorithm):
+    supports_action_bias = True
     """Per-agent Q + a mixer. Subclasses set ``make_mixer`` (learner-only modules, or None),
     ``mix`` (Q_tot at the executed actions) and ``loss``; one Adam over everything."""
 

@@ -1,0 +1,89 @@
+"""Per-episode action-bias exploration (``algo.explore_bias_std``): each env leans towards
+the same actions for a whole episode, redrawn at each episode start; off, it changes nothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ddfg import config as C
+from ddfg.algos import build
+from ddfg.algos.base import relative_action_bias
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.rollout import ActorWorker
+
+TINY = ["env.grid_size=5", "env.n_agents=3", "env.n_prey=2", "env.max_steps=15", "algo.n_factors=2"]
+
+
+def _worker(algo_name: str, explore_bias: float, seed: int = 1) -> ActorWorker:
+    tiny = TINY if algo_name == "ddfg" else TINY[:-1]  # n_factors: DDFG's key
+    cfg = C.load_config(None, tiny + [f"algo.name={algo_name}"])
+    algo = build(cfg, env_spec(cfg))
+    torch.manual_seed(0)  # same weights for every worker built here
+    policy = algo.make_policy()
+    return ActorWorker(
+        make_batch_env(cfg.env, 4, 3), policy, seed=seed, epsilon=0.0, explore_bias=explore_bias
+    )
+
+
+def test_relative_bias_against_brute_force():
+    g = torch.Generator().manual_seed(0)
+    B, N, A = 3, 4, 5
+    u = torch.randn(B, N, A, generator=g)
+    avail = torch.rand(B, N, A, generator=g) > 0.4
+    avail[..., 0] = True
+    avail[0, 0] = False
+    avail[0, 0, 2] = True  # one agent with a single available action: spread 0
+    z = torch.randn(B, A, generator=g)
+    out = relative_action_bias(u, avail, z)
+    for b in range(B):
+        stds = []
+        for i in range(N):
+            vals = u[b, i][avail[b, i]].double()
+            stds.append(float(np.std(vals.numpy())))  # population std over available actions
+        spread = float(np.mean(stds))
+        for i in range(N):  # every agent of an env gets the same bias
+            assert torch.allclose(out[b, i], spread * z[b], atol=1e-6)
+    assert torch.equal(relative_action_bias(u * 0, avail, z), torch.zeros(B, N, A))
+
+
+@pytest.mark.parametrize("algo_name", ["ddfg", "vdn"])
+def test_a_dominant_bias_makes_each_episode_lean_one_way(algo_name):
+    """With a bias far above the utilities, every agent of an env takes the available action
+    its episode's z ranks highest, at every step; a new episode draws a new z."""
+    w = _worker(algo_name, explore_bias=1e6)
+    zs, checked = [], 0
+    for _ in range(60):
+        z, avail = w.bias_z.clone(), torch.as_tensor(w.avail, dtype=torch.bool)
+        zs.append(z)
+        w.step()
+        keep = w.t > 0  # an env that just reset forgot its last action: skip it this step
+        expect = torch.where(avail, z.unsqueeze(1).expand_as(avail), -torch.inf).argmax(-1)
+        got = w.prev
+        assert torch.equal(got[torch.from_numpy(keep)], expect[torch.from_numpy(keep)])
+        checked += int(keep.sum())
+    assert checked > 100
+    # z changes at episode starts (60 steps of 15-step episodes: 4 or more per env)
+    distinct = {tuple(np.round(z[0].numpy(), 6)) for z in zs}
+    assert len(distinct) >= 4
+
+
+def test_off_the_bias_changes_nothing():
+    """explore_bias 0 draws nothing: the same actions as a worker built without it."""
+    cfg = C.load_config(None, TINY)
+    algo = build(cfg, env_spec(cfg))
+    policy = algo.make_policy()
+    a = ActorWorker(make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.3)
+    b = ActorWorker(make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.3, explore_bias=0)
+    assert b.bias_z is None
+    for _ in range(30):
+        a.step(), b.step()
+        assert torch.equal(a.prev, b.prev)
+
+
+def test_families_without_a_bias_say_so():
+    with pytest.raises(C.ConfigError, match="algo.explore_bias_std"):
+        C.load_config(None, ["algo.name=dcg", "algo.explore_bias_std=1"])
+    with pytest.raises(C.ConfigError, match="explore_bias_std"):
+        C.load_config(None, ["algo.explore_bias_std=-1"])

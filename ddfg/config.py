@@ -117,6 +117,8 @@ class AlgoConfig(Settings):
     over their available actions, this step) to each agent's utility before the joint
     maximisation. An episode thus leans consistently towards some actions (say, catching
     whenever it can), which per-step epsilon never does. Evaluation never uses it."""
+    explore_bias_prob: float = 1.0
+    """The share of training episodes that get a bias (the others draw z = 0)."""
     target_update_episodes: int = 200
     reward_normalisation: bool = True
     reward_norm_mode: Literal["running_scale", "replay_standardise"] = "running_scale"
@@ -137,6 +139,7 @@ class AlgoConfig(Settings):
             "need 0 <= epsilon_finish <= epsilon_start <= 1",
         )
         self.need(self.explore_bias_std >= 0, "explore_bias_std", "must be >= 0 (0: off)")
+        self.need(0 <= self.explore_bias_prob <= 1, "explore_bias_prob", "must be in [0, 1]")
 
 
 @dataclass

@@ -43,18 +43,21 @@ class ActorWorker:
         greedy_graph: bool = False,
         stagger: bool = False,
         explore_bias: float = 0.0,
+        explore_bias_prob: float = 1.0,
     ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
         envs end their episodes spread over time, not all in the same step: the learner
         then gets a steady stream and trains on fresher episodes (lower policy lag).
         ``explore_bias``: ``algo.explore_bias_std``; each env's z [A] is drawn at each of its
-        episode starts (0: no draws, the streams as without it)."""
+        episode starts (0: no draws, the streams as without it); ``explore_bias_prob``: the
+        chance that an episode's z is drawn at all (else 0)."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
         self.epsilon = epsilon if callable(epsilon) else (lambda _s, e=float(epsilon): e)
         self.greedy_graph = greedy_graph
         self.explore_bias = float(explore_bias)
+        self.explore_bias_prob = float(explore_bias_prob)
         self.gen = torch.Generator().manual_seed(seed)
         B, N, L = env.n_envs, env.n_agents, env.episode_limit
         M = policy.n_factors
@@ -89,7 +92,10 @@ class ActorWorker:
         """z [n, A] ~ N(0, 1) for n episode starts, or None when the bias is off."""
         if self.explore_bias <= 0:
             return None
-        return torch.randn(n, self.env.n_actions, generator=self.gen)
+        z = torch.randn(n, self.env.n_actions, generator=self.gen)
+        if self.explore_bias_prob < 1:
+            z *= (torch.rand(n, 1, generator=self.gen) < self.explore_bias_prob).float()
+        return z
 
     def set_weights(self, tensors: dict, version: int, global_env_steps: int | None = None):
         """Apply published weights (between steps)."""
@@ -316,4 +322,5 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
         epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
         stagger=cfg.run.stagger_episodes,
         explore_bias=a.explore_bias_std,
+        explore_bias_prob=a.explore_bias_prob,
     )

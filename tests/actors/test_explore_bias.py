@@ -69,6 +69,16 @@ def test_a_dominant_bias_makes_each_episode_lean_one_way(algo_name):
     assert len(distinct) >= 4
 
 
+def test_only_the_given_share_of_episodes_gets_a_bias():
+    cfg = C.load_config(None, TINY)
+    policy = build(cfg, env_spec(cfg)).make_policy()
+    w = ActorWorker(
+        make_batch_env(cfg.env, 4, 3), policy, seed=1, explore_bias=1.0, explore_bias_prob=0.3
+    )
+    biased = [bool(w._draw_bias(1).abs().sum() > 0) for _ in range(2000)]
+    assert 0.25 < np.mean(biased) < 0.35
+
+
 def test_off_the_bias_changes_nothing():
     """explore_bias 0 draws nothing: the same actions as a worker built without it."""
     cfg = C.load_config(None, TINY)

@@ -38,15 +38,16 @@ def epsilon_greedy(
 
 
 def relative_action_bias(utilities: Tensor, avail: Tensor, z: Tensor) -> Tensor:
-    """utilities [B, N, A], avail Bool[B, N, A], z [B, A] -> the bias [B, N, A] to add:
-    z scaled by each env's spread of utilities (the mean over its agents of the std over
-    available actions), so that a bias std means the same whatever the scale of Q."""
+    """utilities [B, N, A], avail Bool[B, N, A], z [B, A] -> the bias [B, N, A] to add: the
+    env's z (shared by its agents), scaled per agent by the spread of its utilities (the std
+    over its available actions), so that a bias std means the same whatever the scale of Q
+    and whatever else the agent could do (an agent that can catch has a wider spread than
+    one that can only move)."""
     a = avail.to(utilities.dtype)
-    n = a.sum(-1).clamp(min=1)
-    mean = (utilities * a).sum(-1) / n
-    var = (((utilities - mean.unsqueeze(-1)) ** 2) * a).sum(-1) / n
-    spread = var.sqrt().mean(-1)  # [B]
-    return (spread.unsqueeze(-1) * z).unsqueeze(1).expand_as(utilities)
+    n = a.sum(-1, keepdim=True).clamp(min=1)
+    mean = (utilities * a).sum(-1, keepdim=True) / n
+    spread = ((((utilities - mean) ** 2) * a).sum(-1, keepdim=True) / n).sqrt()  # [B, N, 1]
+    return spread * z.unsqueeze(1)
 
 
 class Policy(torch.nn.Module):

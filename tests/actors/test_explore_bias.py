@@ -38,13 +38,10 @@ def test_relative_bias_against_brute_force():
     z = torch.randn(B, A, generator=g)
     out = relative_action_bias(u, avail, z)
     for b in range(B):
-        stds = []
-        for i in range(N):
-            vals = u[b, i][avail[b, i]].double()
-            stds.append(float(np.std(vals.numpy())))  # population std over available actions
-        spread = float(np.mean(stds))
-        for i in range(N):  # every agent of an env gets the same bias
+        for i in range(N):  # the env's z, times the agent's std over its available actions
+            spread = float(np.std(u[b, i][avail[b, i]].double().numpy()))
             assert torch.allclose(out[b, i], spread * z[b], atol=1e-6)
+    assert torch.equal(out[0, 0], torch.zeros(A))  # one available action: no bias
     assert torch.equal(relative_action_bias(u * 0, avail, z), torch.zeros(B, N, A))
 
 

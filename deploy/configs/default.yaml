@@ -34,6 +34,8 @@ algo:
   epsilon_start: 1.0
   epsilon_finish: 0.05
   epsilon_anneal_steps: 50000
+  explore_bias_std: 0.0     # per-episode action-bias exploration (ddfg, mixers; 0: off)
+  explore_bias_prob: 1.0    # the share of training episodes that get a bias
   target_update_episodes: 200
   reward_normalisation: true
   reward_norm_mode: running_scale  # | replay_standardise: (r - mean)/std over the Q replay now

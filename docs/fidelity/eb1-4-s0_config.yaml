@@ -1,0 +1,107 @@
+run:
+  mode: processes
+  dir: /work/main/runs/eb1-4-s0
+  id: ddfg-hopp-s0-20261220-163706
+  seed: 0
+  total_env_steps: 300000
+  num_actors: 2
+  envs_per_actor: 16
+  torch_threads: 1
+  progress: false
+  learner_restarts: 3
+  stagger_episodes: true
+env:
+  name: hopp
+  n_agents: 9
+  max_steps: 200
+  kwargs: {}
+  grid_size: 10
+  n_prey: 6
+  n_catchers: 3
+  penalty: -1.0
+  time_penalty: 0.0
+  obs_radius: 2
+  capture_neighbourhood: 8
+  catch_neighbourhood: 4
+  mask_occupied: false
+  invalid_action: stay
+algo:
+  name: ddfg
+  hidden_dim: 64
+  agent_id: true
+  last_action: true
+  rnn_encoder: fc
+  orthogonal_init: false
+  act_on_raw_hidden: false
+  gamma: 0.98
+  lr_q: 0.001
+  adam_eps: 1.0e-05
+  grad_clip_q: 10.0
+  epsilon_start: 1.0
+  epsilon_finish: 0.05
+  epsilon_anneal_steps: 50000
+  explore_bias_std: 1.0
+  target_update_episodes: 200
+  reward_normalisation: true
+  reward_norm_mode: running_scale
+  time_limit_terminal: false
+  cp_rank: 1
+  maxplus_iterations: 4
+  maxplus_damping: 0.0
+  graph_policy: random
+  max_order: 3
+  n_factors: null
+  factor_fraction: 0.3
+  qtot_scaling: mean
+  maxplus_variant: exact
+  hyper_condition: state
+  hyper_hidden: 64
+  graph_embed: 32
+  lr_v: 0.0005
+  lr_graph: 1.0e-05
+  graph_init_gain: 0.0
+  graph_train_start: 0
+  grad_clip_graph: 0.5
+  gae_lambda: 0.97
+  ppo_clip: 0.2
+  ppo_epochs: 10
+  entropy_coef: 0.01
+  graph_entropy_target: null
+  graph_entropy_lr: 0.05
+  graph_draws: replacement
+  graph_baseline: batch
+  graph_advantage: value
+  cp_root: true
+  v_shared_rnn: false
+  td_over_weight: 0.1
+  td_over_weight_finish: 1.0
+  td_over_anneal_start: 300000
+  td_over_anneal_steps: 700000
+  overlap_graph_update: true
+replay:
+  q_episodes: 5000
+  graph_episodes: 8
+  batch_episodes: 8
+  update_every_episodes: 4
+  updates_per_round: 4
+  warmup_episodes: 0
+eval:
+  every_env_steps: 2000
+  episodes: 10
+  graph: sample
+  background: true
+transport:
+  listen: tcp/127.0.0.1:7551
+  connect: null
+  user: null
+  password: null
+  dictionary_file: null
+  tls: {}
+  connect_deadline_s: 60.0
+metrics:
+  port: 9151
+checkpoint:
+  every_s: 300.0
+  keep_q_buffer: true
+learner:
+  device: cpu

@@ -25,8 +25,8 @@ from ddfg.envs.registry import make_batch_env  # noqa: E402
 
 
 def play(env_cfg, p_catch: float, episodes: int, seed: int = 0) -> dict[str, float]:
-    """Per-episode means of captures, penalised prey-steps and the return (``episodes``
-    rounded up to whole batches of 50 envs)."""
+    """Per-episode means of captures, failed catches (penalised prey-steps) and the return
+    (``episodes`` rounded up to whole batches of 50 envs)."""
     B = 50
     rng = np.random.default_rng(seed)
     caps = fails = ret = 0.0
@@ -44,9 +44,11 @@ def play(env_cfg, p_catch: float, episodes: int, seed: int = 0) -> dict[str, flo
             actions = np.where(catch, CATCH, pick)
             _, _, avail, reward, term, trunc = env.step(actions)
             reward = np.where(live, reward, 0.0)
+            # r = 10 x captures + p x failed catches, and failures < 10 per step
+            c = np.where(reward > 0, np.ceil(reward / 10.0 - 1e-9), 0.0)
+            caps += float(c.sum())
             pen = env_cfg.penalty
-            caps += float((reward[live] > 0).sum())  # a lower bound: steps with a capture
-            fails += float(np.round(np.where(reward < 0, reward / pen, 0)).sum()) if pen else 0.0
+            fails += float(np.round((reward - 10.0 * c) / pen).sum()) if pen else 0.0
             ret += float(reward.sum())
             done = term | trunc
             live &= ~done
@@ -66,7 +68,7 @@ def main() -> None:
     cfg = C.load_config(None, ["env.penalty=-1", "env.time_penalty=0", *args.settings])
     print(f"env: {' '.join(args.settings) or 'defaults'}, {args.episodes} episodes per row")
     print(
-        "| P(catch when available) | capture steps / episode | failed catches / episode "
+        "| P(catch when available) | captures / episode | failed catches / episode "
         "| return / episode |"
     )
     print("|---|---|---|---|")

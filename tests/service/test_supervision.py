@@ -185,7 +185,11 @@ def test_a_killed_learner_is_restarted_from_its_checkpoint_and_a_killed_actor_co
         finally:
             p.kill()
     assert rc == 130, p.output()
-    assert not any(alive(x) for x in pids)
+    # the spawn context's resource tracker ends on its own once the launcher's pipe closes:
+    # moments after the launcher, later on a loaded machine (as the SIGKILL test allows)
+    assert wait_until(lambda: not any(alive(x) for x in pids), 10), [
+        (x, title(x)) for x in pids if alive(x)
+    ]
     assert port_free(port) and port_free(mport)
 
 

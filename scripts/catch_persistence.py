@@ -19,6 +19,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from catch_stats import split_reward  # noqa: E402
+
 from ddfg import config as C  # noqa: E402
 from ddfg.envs.hopp import CATCH  # noqa: E402
 from ddfg.envs.registry import make_batch_env  # noqa: E402
@@ -44,11 +46,8 @@ def play(env_cfg, p_catch: float, episodes: int, seed: int = 0) -> dict[str, flo
             actions = np.where(catch, CATCH, pick)
             _, _, avail, reward, term, trunc = env.step(actions)
             reward = np.where(live, reward, 0.0)
-            # r = 10 x captures + p x failed catches, and failures < 10 per step
-            c = np.where(reward > 0, np.ceil(reward / 10.0 - 1e-9), 0.0)
-            caps += float(c.sum())
-            pen = env_cfg.penalty
-            fails += float(np.round((reward - 10.0 * c) / pen).sum()) if pen else 0.0
+            c, f = split_reward(reward, env_cfg.penalty)
+            caps, fails = caps + float(c.sum()), fails + float(f.sum())
             ret += float(reward.sum())
             done = term | trunc
             live &= ~done

@@ -119,6 +119,11 @@ class AlgoConfig(Settings):
     whenever it can), which per-step epsilon never does. Evaluation never uses it."""
     explore_bias_prob: float = 1.0
     """The share of training episodes that get a bias (the others draw z = 0)."""
+    explore_bias_anneal_start: int = 0
+    explore_bias_anneal_steps: int = 0
+    """> 0: explore_bias_std falls linearly to 0 over this many env steps from
+    explore_bias_anneal_start (the learner's count), then stays off; 0: constant. The bias
+    finds the first joint catches; held on, it keeps feeding the replay reckless ones."""
     target_update_episodes: int = 200
     reward_normalisation: bool = True
     reward_norm_mode: Literal["running_scale", "replay_standardise"] = "running_scale"
@@ -140,6 +145,8 @@ class AlgoConfig(Settings):
         )
         self.need(self.explore_bias_std >= 0, "explore_bias_std", "must be >= 0 (0: off)")
         self.need(0 <= self.explore_bias_prob <= 1, "explore_bias_prob", "must be in [0, 1]")
+        for key in ("explore_bias_anneal_start", "explore_bias_anneal_steps"):
+            self.need(getattr(self, key) >= 0, key, "must be >= 0")
 
 
 @dataclass

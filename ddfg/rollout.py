@@ -42,23 +42,29 @@ class ActorWorker:
         epsilon: Callable[[int], float] | float = 0.0,
         greedy_graph: bool = False,
         stagger: bool = False,
-        explore_bias: float = 0.0,
+        explore_bias: Callable[[int], float] | float = 0.0,
         explore_bias_prob: float = 1.0,
     ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
         envs end their episodes spread over time, not all in the same step: the learner
         then gets a steady stream and trains on fresher episodes (lower policy lag).
-        ``explore_bias``: ``algo.explore_bias_std``; each env's z [A] is drawn at each of its
-        episode starts (0: no draws, the streams as without it); ``explore_bias_prob``: the
-        chance that an episode's z is drawn at all (else 0)."""
+        ``explore_bias``: ``algo.explore_bias_std``, or its schedule by global env steps;
+        each env's z [A] is drawn at each of its episode starts (0 at step 0: no draws, the
+        streams as without it); ``explore_bias_prob``: the chance that an episode's z is
+        drawn at all (else 0)."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
         self.epsilon = epsilon if callable(epsilon) else (lambda _s, e=float(epsilon): e)
         self.greedy_graph = greedy_graph
-        self.explore_bias = float(explore_bias)
+        self.explore_bias = (
+            explore_bias if callable(explore_bias) else (lambda _s, b=float(explore_bias): b)
+        )
+        self.bias_on = self.explore_bias(0) > 0  # annealed to 0 later: z still drawn
         self.explore_bias_prob = float(explore_bias_prob)
         self.gen = torch.Generator().manual_seed(seed)
+        # z has its own stream: the bias, on or annealed off, leaves the others' draws alone
+        self.bias_gen = torch.Generator().manual_seed(seed + 7_919)
         B, N, L = env.n_envs, env.n_agents, env.episode_limit
         M = policy.n_factors
         self.B, self.N, self.M = B, N, M
@@ -90,11 +96,11 @@ class ActorWorker:
 
     def _draw_bias(self, n: int) -> torch.Tensor | None:
         """z [n, A] ~ N(0, 1) for n episode starts, or None when the bias is off."""
-        if self.explore_bias <= 0:
+        if not self.bias_on:
             return None
-        z = torch.randn(n, self.env.n_actions, generator=self.gen)
+        z = torch.randn(n, self.env.n_actions, generator=self.bias_gen)
         if self.explore_bias_prob < 1:
-            z *= (torch.rand(n, 1, generator=self.gen) < self.explore_bias_prob).float()
+            z *= (torch.rand(n, 1, generator=self.bias_gen) < self.explore_bias_prob).float()
         return z
 
     def set_weights(self, tensors: dict, version: int, global_env_steps: int | None = None):
@@ -113,7 +119,8 @@ class ActorWorker:
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
         eps = self.epsilon(self.global_env_steps)
-        bias = {} if self.bias_z is None else {"action_bias": self.explore_bias * self.bias_z}
+        scale = 0.0 if self.bias_z is None else self.explore_bias(self.global_env_steps)
+        bias = {"action_bias": scale * self.bias_z} if scale > 0 else {}
         out = self.policy.act(
             self.obs,
             self.state,
@@ -321,6 +328,11 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
         seed=seed,
         epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
         stagger=cfg.run.stagger_episodes,
-        explore_bias=a.explore_bias_std,
+        explore_bias=linear(
+            a.explore_bias_std,
+            0.0 if a.explore_bias_anneal_steps > 0 else a.explore_bias_std,
+            a.explore_bias_anneal_steps,
+            a.explore_bias_anneal_start,
+        ),
         explore_bias_prob=a.explore_bias_prob,
     )

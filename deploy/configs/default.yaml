@@ -36,6 +36,8 @@ algo:
   epsilon_anneal_steps: 50000
   explore_bias_std: 0.0     # per-episode action-bias exploration (ddfg, mixers; 0: off)
   explore_bias_prob: 1.0    # the share of training episodes that get a bias
+  explore_bias_anneal_start: 0  # env step the bias starts falling to 0 from
+  explore_bias_anneal_steps: 0  # over this many env steps (0: constant)
   target_update_episodes: 200
   reward_normalisation: true
   reward_norm_mode: running_scale  # | replay_standardise: (r - mean)/std over the Q replay now

@@ -94,3 +94,35 @@ def test_families_without_a_bias_say_so():
         C.load_config(None, ["algo.name=dcg", "algo.explore_bias_std=1"])
     with pytest.raises(C.ConfigError, match="explore_bias_std"):
         C.load_config(None, ["algo.explore_bias_std=-1"])
+
+
+def test_an_annealed_bias_leans_until_its_schedule_ends_then_acts_as_without_it():
+    """explore_bias_anneal_*: the schedule by the learner's env steps. At full strength a
+    dominant bias decides every action; once annealed to 0 the worker acts exactly as one
+    built without a bias, though it still draws z (its streams stay those of a biased run)."""
+    from ddfg.rollout import make_actor
+
+    over = ["algo.explore_bias_std=1000000", "algo.explore_bias_anneal_start=100"]
+    cfg = C.load_config(None, TINY + over + ["algo.explore_bias_anneal_steps=50"])
+    policy = build(cfg, env_spec(cfg)).make_policy()
+    w = make_actor(cfg, policy, actor_id=0, incarnation=0)
+    assert w.explore_bias(99) == 1e6 and w.explore_bias(125) == 5e5 and w.explore_bias(150) == 0
+    w.global_env_steps = 0  # before the anneal: each agent follows its episode's z
+    z, avail = w.bias_z.clone(), torch.as_tensor(w.avail, dtype=torch.bool)
+    w.epsilon = lambda _s: 0.0
+    w.step()
+    keep = torch.from_numpy(w.t > 0)  # an env cut by the stagger forgot its last action
+    expect = torch.where(avail, z.unsqueeze(1).expand_as(avail), -torch.inf).argmax(-1)
+    assert keep.sum() >= 2 and torch.equal(w.prev[keep], expect[keep])
+    # past the anneal: the same actions as a bias-free worker with the same weights
+    ref = ActorWorker(make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.0)
+    late = ActorWorker(
+        make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.0, explore_bias=w.explore_bias
+    )
+    late.global_env_steps = 150
+    assert late.bias_z is not None
+    for _ in range(30):
+        ref.step(), late.step()
+        assert torch.equal(ref.prev, late.prev)
+    with pytest.raises(C.ConfigError, match="explore_bias_anneal_steps"):
+        C.load_config(None, ["algo.explore_bias_anneal_steps=-1"])

@@ -1,0 +1,12 @@
+# HO-Predator-Prey on the env rules of the code behind the paper's curves (catch from the 4
+# orthogonal cells only, moves into occupied cells allowed), with the exploration that takes
+# our DDFG off the "never catch" plateau there (docs/fidelity.md §4.7). On these rules a
+# capture needs agents that keep catching; per-step epsilon almost never does that.
+#   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
+env:
+  catch_neighbourhood: 4
+  mask_occupied: false
+algo:
+  explore_bias_std: 3.0        # each training episode leans one way for its whole length
+  td_over_anneal_start: 300000 # the optimistic loss finds the first captures; gone by 500k,
+  td_over_anneal_steps: 200000 # else the greedy agents catch wherever they can (reckless)

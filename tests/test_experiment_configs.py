@@ -23,3 +23,4 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         assert (cfg.env.catch_neighbourhood, cfg.env.mask_occupied) == (4, False)
         assert cfg.algo.explore_bias_std == 3.0
         assert cfg.algo.td_over_anneal_start + cfg.algo.td_over_anneal_steps == 500_000
+        assert cfg.algo.explore_bias_anneal_start == 700_000

@@ -2,11 +2,14 @@
 # orthogonal cells only, moves into occupied cells allowed), with the exploration that takes
 # our DDFG off the "never catch" plateau there (docs/fidelity.md §4.7). On these rules a
 # capture needs agents that keep catching; per-step epsilon almost never does that.
+# Measured on one seed (ebT3-4-s0, then ebT3off-4-s0 from 700k): 20.3 at 1M.
 #   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
 env:
   catch_neighbourhood: 4
   mask_occupied: false
 algo:
   explore_bias_std: 3.0        # each training episode leans one way for its whole length
+  explore_bias_anneal_start: 700000  # then off: by then the replay holds joint catches
+  explore_bias_anneal_steps: 1       # and the bias adds only reckless ones
   td_over_anneal_start: 300000 # the optimistic loss finds the first captures; gone by 500k,
   td_over_anneal_steps: 200000 # else the greedy agents catch wherever they can (reckless)

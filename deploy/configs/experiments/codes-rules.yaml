@@ -2,7 +2,7 @@
 # orthogonal cells only, moves into occupied cells allowed), with the exploration that takes
 # our DDFG off the "never catch" plateau there (docs/fidelity.md §4.7). On these rules a
 # capture needs agents that keep catching; per-step epsilon almost never does that.
-# Measured on one seed (ebT3-4-s0, then ebT3off-4-s0 from 700k): 20.3 at 1M.
+# Measured on seeds 0, 1 (ebT3off-4-s0/1): 20.4 and 27.0 at 1M; the paper's 32.7 ± 11.6.
 #   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
 env:
   catch_neighbourhood: 4

@@ -3,6 +3,7 @@
 # our DDFG off the "never catch" plateau there (docs/fidelity.md §4.7). On these rules a
 # capture needs agents that keep catching; per-step epsilon almost never does that.
 # Measured on seeds 0, 1 (ebT3off-4-s0/1): 20.4 and 27.0 at 1M; the paper's 32.7 ± 11.6.
+# Seed 0 run on falls back to reckless catching after 1.1M: not yet a 2M recipe.
 #   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
 env:
   catch_neighbourhood: 4

@@ -16,7 +16,7 @@ import torch
 
 from ddfg.algos.base import Policy
 from ddfg.envs.registry import make_batch_env
-from ddfg.schedule import linear
+from ddfg.schedule import as_schedule, linear
 from protocol.schema import ARRAYS, EpisodeRecord, EpisodeSpec
 
 if TYPE_CHECKING:
@@ -55,11 +55,9 @@ class ActorWorker:
         drawn at all (else 0)."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
-        self.epsilon = epsilon if callable(epsilon) else (lambda _s, e=float(epsilon): e)
+        self.epsilon = as_schedule(epsilon)
         self.greedy_graph = greedy_graph
-        self.explore_bias = (
-            explore_bias if callable(explore_bias) else (lambda _s, b=float(explore_bias): b)
-        )
+        self.explore_bias = as_schedule(explore_bias)
         self.bias_on = self.explore_bias(0) > 0  # annealed to 0 later: z still drawn
         self.explore_bias_prob = float(explore_bias_prob)
         self.gen = torch.Generator().manual_seed(seed)

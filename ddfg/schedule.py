@@ -19,3 +19,11 @@ def linear(
         return start + (env_steps - begin) / anneal_steps * (finish - start)
 
     return value
+
+
+def as_schedule(x: Callable[[int], float] | float) -> Callable[[int], float]:
+    """``x`` itself when it is a schedule, else the constant schedule ``x``."""
+    if callable(x):
+        return x
+    value = float(x)
+    return lambda _env_steps: value

@@ -113,7 +113,9 @@ class DDFGSettings(MaxPlusSettings):
     paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
     failures of a miscoordinated joint action pull its value down slower than its successes
     lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
-    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md)."""
+    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md).
+    Above 1 (up to 10) it is pessimistic, a lower expectile: against the overestimation that
+    the max over joint actions in the target builds up (docs/fidelity.md §4.8)."""
     td_over_weight_finish: float | None = 1.0
     """Anneal td_over_weight linearly to this value (null: keep it constant) over
     td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
@@ -148,10 +150,10 @@ class DDFGSettings(MaxPlusSettings):
         self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
         for k in ("lr_v", "lr_graph"):
             self.need(getattr(self, k) > 0, k, "learning rates must be > 0")
-        self.need(0 < self.td_over_weight <= 1, "td_over_weight", "must be in (0, 1]")
+        self.need(0 < self.td_over_weight <= 10, "td_over_weight", "must be in (0, 10]")
         finish = self.td_over_weight_finish
-        ok = finish is None or 0 < finish <= 1
-        self.need(ok, "td_over_weight_finish", "must be null or in (0, 1]")
+        ok = finish is None or 0 < finish <= 10
+        self.need(ok, "td_over_weight_finish", "must be null or in (0, 10]")
         self.need(self.td_over_anneal_start >= 0, "td_over_anneal_start", "must be >= 0")
         self.need(self.td_over_anneal_steps >= 0, "td_over_anneal_steps", "must be >= 0")
 

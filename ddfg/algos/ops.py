@@ -71,7 +71,8 @@ def gae(delta: Tensor, mask: Tensor, discount: Tensor | float) -> Tensor:
 def td_loss(q: Tensor, target: Tensor, mask: Tensor, over_weight: float = 1.0) -> Tensor:
     """Masked mean squared TD error ``q - target`` (all [B, T]); errors where ``q`` lies above
     its target weigh ``over_weight`` (1: plain MSE; below 1 the minimiser is the
-    1 / (1 + over_weight) expectile of the targets: an optimistic, hysteretic-style loss)."""
+    1 / (1 + over_weight) expectile of the targets: an optimistic, hysteretic-style loss;
+    above 1 a pessimistic one)."""
     td = q - target
     if over_weight == 1.0:
         return masked_mean(td.pow(2), mask)

@@ -146,10 +146,10 @@ def test_cp_root_off_gives_raw_products():
 def test_td_over_weight_fits_an_upper_expectile_of_the_same_targets():
     """``algo.td_over_weight < 1``: trained on the same fixed batch with the same (frozen)
     target net, Q_tot ends above the plain-MSE fit, since errors where Q_tot is above its
-    target weigh less; 1 is the plain MSE loss."""
+    target weigh less; 1 is the plain MSE loss; above 1 (pessimistic) it ends below it."""
     batch = None
     taken, first = {}, {}
-    for w in (1.0, 0.25):
+    for w in (1.0, 0.25, 4.0):
         torch.manual_seed(0)
         cfg = C.load_config(None, [*TINY, "algo.graph_policy=random", f"algo.td_over_weight={w}"])
         algo, b = tiny_batch(cfg)
@@ -160,9 +160,10 @@ def test_td_over_weight_fits_an_upper_expectile_of_the_same_targets():
         taken[w] = stats["q_taken_mean"]
         assert np.isfinite(stats["loss_q"])
     assert first[0.25] < first[1.0], first  # the over-target errors count a quarter
-    assert taken[0.25] > taken[1.0], taken
-    with pytest.raises(ValueError, match="algo.td_over_weight"):
-        C.load_config(None, ["algo.td_over_weight=0"])
+    assert taken[0.25] > taken[1.0] > taken[4.0], taken
+    for bad in (0, 11):
+        with pytest.raises(ValueError, match="algo.td_over_weight"):
+            C.load_config(None, [f"algo.td_over_weight={bad}"])
 
 
 def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
@@ -196,7 +197,7 @@ def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
     algo.set_env_steps(5000)
     assert algo.update(batch)["loss_q"] == pytest.approx(plain.update(batch)["loss_q"], rel=1e-6)
     with pytest.raises(ValueError, match="algo.td_over_weight_finish"):
-        C.load_config(None, ["algo.td_over_weight_finish=1.5"])
+        C.load_config(None, ["algo.td_over_weight_finish=10.5"])
 
 
 def test_a_local_run_logs_the_annealed_weight(tmp_path):

@@ -86,6 +86,8 @@ def main() -> None:
         prev = greedy
     g = discounted(rs, cfg.algo.gamma)
     scored = valid & (np.arange(T)[None, :] < T - args.horizon)
+    if not scored.any():
+        raise SystemExit(f"q_bias: no step has {args.horizon} steps left (env.max_steps={T})")
     print(
         json.dumps(
             {

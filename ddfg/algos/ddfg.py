@@ -123,6 +123,11 @@ class DDFGSettings(MaxPlusSettings):
     (docs/fidelity.md §4.1)."""
     td_over_anneal_start: int = 300_000
     td_over_anneal_steps: int = 700_000
+    td_over_late_weight: float | None = None
+    """From td_over_late_start on, td_over_weight is this (null: the anneal's finish holds):
+    above 1, a pessimistic loss against the overestimation that builds up late on the
+    released code's HO-PP rules and shows as reckless catching (docs/fidelity.md §4.8)."""
+    td_over_late_start: int = 1_000_000
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
     copy of the Q network taken at the round's start (false: after the Q steps, on the
@@ -156,6 +161,10 @@ class DDFGSettings(MaxPlusSettings):
         self.need(ok, "td_over_weight_finish", "must be null or in (0, 10]")
         self.need(self.td_over_anneal_start >= 0, "td_over_anneal_start", "must be >= 0")
         self.need(self.td_over_anneal_steps >= 0, "td_over_anneal_steps", "must be >= 0")
+        late = self.td_over_late_weight
+        ok = late is None or 0 < late <= 10
+        self.need(ok, "td_over_late_weight", "must be null or in (0, 10]")
+        self.need(self.td_over_late_start >= 0, "td_over_late_start", "must be >= 0")
 
 
 class DDFGPolicy(RecurrentPolicy):
@@ -475,7 +484,9 @@ class DDFG(Algorithm):
         }
 
     def set_env_steps(self, env_steps: int) -> None:
-        self.td_over_weight = self._td_over_schedule(env_steps)
+        a = self.cfg.algo
+        late = a.td_over_late_weight is not None and env_steps >= a.td_over_late_start
+        self.td_over_weight = a.td_over_late_weight if late else self._td_over_schedule(env_steps)
 
     def graph_active(self, env_steps: int) -> bool:
         return self.g_opt is not None and env_steps >= self.cfg.algo.graph_train_start

@@ -200,6 +200,41 @@ def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
         C.load_config(None, ["algo.td_over_weight_finish=10.5"])
 
 
+def test_a_late_td_over_weight_takes_over_from_its_start():
+    """``algo.td_over_late_weight``: from td_over_late_start on the weight is the late one
+    (here pessimistic, 3), before it the anneal's; the loss is then that of a run configured
+    with the late weight throughout."""
+    keys = [
+        *TINY,
+        "algo.graph_policy=random",
+        "algo.td_over_weight=0.1",
+        "algo.td_over_weight_finish=1",
+        "algo.td_over_anneal_start=0",
+        "algo.td_over_anneal_steps=1000",
+    ]
+    torch.manual_seed(0)
+    algo, batch = tiny_batch(
+        C.load_config(None, [*keys, "algo.td_over_late_weight=3", "algo.td_over_late_start=5000"])
+    )
+    state = algo.state_dict()
+    weights = {}
+    for steps in (500, 4999, 5000, 10**6):
+        algo.set_env_steps(steps)
+        weights[steps] = algo.update(batch)["td_over_weight"]
+        algo.load_state_dict(state)
+    assert weights[500] == pytest.approx(0.55)
+    assert weights[4999] == pytest.approx(1.0)
+    assert weights[5000] == weights[10**6] == pytest.approx(3.0)
+    pess, _ = tiny_batch(
+        C.load_config(None, [*TINY, "algo.graph_policy=random", "algo.td_over_weight=3"])
+    )
+    pess.load_state_dict(state)
+    algo.set_env_steps(6000)
+    assert algo.update(batch)["loss_q"] == pytest.approx(pess.update(batch)["loss_q"], rel=1e-6)
+    with pytest.raises(ValueError, match="algo.td_over_late_weight"):
+        C.load_config(None, ["algo.td_over_late_weight=0"])
+
+
 def test_a_local_run_logs_the_annealed_weight(tmp_path):
     """The learner hands its env-step count to the algorithm before each round: a local run
     whose anneal ends early logs td_over_weight rising to the finish in metrics.jsonl."""

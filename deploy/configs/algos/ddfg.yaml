@@ -34,4 +34,6 @@ algo:
   td_over_weight_finish: 1.0 # anneal td_over_weight linearly to this (null: constant) ...
   td_over_anneal_start: 300000  # ... from this env step ...
   td_over_anneal_steps: 700000  # ... over this many env steps (1M on: the paper's MSE)
+  td_over_late_weight: null  # from td_over_late_start on, this weight (> 1: pessimistic); null: off
+  td_over_late_start: 1000000
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)

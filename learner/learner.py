@@ -128,6 +128,9 @@ class Learner:
         self.train_time += time.perf_counter() - t0
         self.last_stats = {k: float(np.mean(v)) for k, v in stats.items()}
         self.last_stats.update(self.order_shares())
+        if getattr(self.q_replay, "reward_normalisation", None) == "scale":
+            # the running scale drifts as the policy changes; Q learnt at an older scale lags
+            self.last_stats["reward_scale"] = self.q_replay.reward_scale()
         return self.last_stats
 
     def order_shares(self) -> dict[str, float]:

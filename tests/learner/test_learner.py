@@ -122,3 +122,19 @@ def test_round_stats_carry_the_share_of_factors_of_each_order():
     got = [stats[f"factor_order_{d}"] for d in (1, 2, 3)]
     assert sum(got) == pytest.approx(1.0)
     assert got == pytest.approx([3 / 27, 18 / 27, 6 / 27], abs=0.05)
+
+
+def test_round_stats_carry_the_running_reward_scale_it_trains_with():
+    """With the running-scale normalisation a round logs ``reward_scale``: 1 / the std of
+    every reward received so far (what Q's units are); raw rewards log none."""
+    import numpy as np
+
+    lr = _learner(True, "env.penalty=-1", episodes=32)
+    stats = lr.train_round()
+    rb = lr.q_replay
+    n = int(rb.lengths[: rb.size].sum())
+    seen = np.concatenate([rb.data["rewards"][i, : rb.lengths[i]] for i in range(rb.size)])
+    assert n == len(seen) and lr.episodes == rb.size  # nothing evicted yet: all seen are stored
+    assert stats["reward_scale"] == pytest.approx(1.0 / seen.astype(np.float64).std(ddof=1))
+    raw = _learner(True, "env.penalty=-1", "algo.reward_normalisation=false", episodes=8)
+    assert "reward_scale" not in raw.train_round()

@@ -24,3 +24,5 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         assert cfg.algo.explore_bias_std == 3.0
         assert cfg.algo.td_over_anneal_start + cfg.algo.td_over_anneal_steps == 500_000
         assert cfg.algo.explore_bias_anneal_start == 700_000
+        # pessimistic from when the bias stops: it keeps the late policy from reckless catching
+        assert (cfg.algo.td_over_late_weight, cfg.algo.td_over_late_start) == (3.0, 700_000)

@@ -2,8 +2,9 @@
 # orthogonal cells only, moves into occupied cells allowed), with the exploration that takes
 # our DDFG off the "never catch" plateau there (docs/fidelity.md §4.7). On these rules a
 # capture needs agents that keep catching; per-step epsilon almost never does that.
-# Measured on seeds 0, 1 (ebT3off-4-s0/1): 20.4 and 27.0 at 1M; the paper's 32.7 ± 11.6.
-# Seed 0 run on falls back to reckless catching after 1.1M: not yet a 2M recipe.
+# Without the late pessimism (ebT3off-4-s0/1): 20.4 and 27.0 at 1M, the paper's 32.7 ± 11.6,
+# and seed 0 run on falls back into reckless catching after 1.1M. With it (p700-4-s0/1,
+# branched at 700k): above that on both seeds to 1.2M (docs/fidelity.md §4.8).
 #   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
 env:
   catch_neighbourhood: 4
@@ -14,3 +15,5 @@ algo:
   explore_bias_anneal_steps: 1       # and the bias adds only reckless ones
   td_over_anneal_start: 300000 # the optimistic loss finds the first captures; gone by 500k,
   td_over_anneal_steps: 200000 # else the greedy agents catch wherever they can (reckless)
+  td_over_late_weight: 3.0     # then pessimistic (the 0.25 expectile) once the bias stops:
+  td_over_late_start: 700000   # a catch is valued by its failures, the sure ones kept

@@ -191,23 +191,14 @@ def cmd_router(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from ddfg.algos import build
-    from ddfg.envs.registry import (
-        env_spec,  # noqa: F401
-        make_batch_env,
-    )
+    from ddfg.envs.registry import make_batch_env
     from ddfg.rollout import evaluate_policy
-    from launch.local import EVAL_SEED_OFFSET  # noqa: F401
+    from launch.local import EVAL_SEED_OFFSET
     from learner import checkpoint as ckpt
 
-    state = ckpt.load(args.checkpoint)
-    cfg_dict = state["config"]
-    if args.overrides:
-        cfg_dict = C._merge(cfg_dict, C.parse_overrides(args.overrides))
-    cfg = C.from_dict(C.with_defaults(cfg_dict))
+    overrides = C.parse_overrides(args.overrides) if args.overrides else None
+    _, cfg, algo = ckpt.load_algo(args.checkpoint, overrides)
     n = args.episodes or cfg.eval.episodes
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
     env = make_batch_env(cfg.env, n, cfg.run.seed + EVAL_SEED_OFFSET)
     res = evaluate_policy(env, algo.make_policy(), n, seed=cfg.run.seed)
     res["episodes"] = n
@@ -216,17 +207,13 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from ddfg.algos import build
-    from ddfg.envs.registry import env_spec, make_batch_env
+    from ddfg.envs.registry import make_batch_env
     from ddfg.render import draw, record_episode
     from learner import checkpoint as ckpt
 
-    state = ckpt.load(args.checkpoint)
-    cfg = C.from_dict(C.with_defaults(state["config"]))
+    _, cfg, algo = ckpt.load_algo(args.checkpoint)
     if cfg.env.name not in ("hopp", "pp"):
         raise C.ConfigError(f"render draws HO-PP grids; this checkpoint's env is {cfg.env.name}")
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
     frames = record_episode(
         make_batch_env(cfg.env, 1, args.seed), algo.make_policy(), seed=args.seed
     )

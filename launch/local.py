@@ -10,7 +10,7 @@ import torch
 import yaml
 
 from ddfg import config as C
-from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.envs.registry import make_batch_env
 from learner.loop import EVAL_SEED_OFFSET, check_checkpoint_config  # noqa: F401
 from protocol.transport import InProcessHub, InProcessTransport
 
@@ -119,13 +119,9 @@ def greedy_first_actions(checkpoint, seed: int = 0) -> tuple[int, ...]:
     the first step of one env of its config, seeded ``seed`` (e.g. the one-step games)."""
     import torch
 
-    from ddfg.algos import build
     from learner import checkpoint as ckpt
 
-    state = ckpt.load(checkpoint)
-    cfg = C.from_dict(state["config"])
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
+    _, cfg, algo = ckpt.load_algo(checkpoint)
     env = make_batch_env(cfg.env, 1, seed)
     obs, st, avail = env.reset()
     pol = algo.make_policy()

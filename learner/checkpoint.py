@@ -54,3 +54,19 @@ def load(path: str | Path) -> dict:
     if not isinstance(obj, dict) or "format" not in obj:
         raise CheckpointError(f"checkpoint {path} is not a DDFG checkpoint (no format field)")
     return obj
+
+
+def load_algo(path: str | Path, overrides: dict | None = None):
+    """A checkpoint's trained algorithm -> (state, cfg, algo): its stored config (the keys it
+    predates filled as the run ran them, ``overrides`` merged on top) and the algorithm
+    built from it with the checkpoint's weights (for eval, render and the probe scripts)."""
+    from ddfg import config as C
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec
+
+    state = load(path)
+    stored = state["config"] if not overrides else C._merge(state["config"], overrides)
+    cfg = C.from_dict(C.with_defaults(stored))
+    algo = build(cfg, env_spec(cfg))
+    algo.load_state_dict(state["learner"]["algo"])
+    return state, cfg, algo

@@ -20,9 +20,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ddfg import config as C  # noqa: E402
-from ddfg.algos import build  # noqa: E402
-from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
+from ddfg.envs.registry import make_batch_env  # noqa: E402
 from learner import checkpoint as ckpt  # noqa: E402
 
 CATCH = 5
@@ -56,12 +54,9 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=777)
     args = ap.parse_args()
-    state = ckpt.load(args.checkpoint)
-    cfg = C.from_dict(C.with_defaults(state["config"]))
+    state, cfg, algo = ckpt.load_algo(args.checkpoint)
     if cfg.env.name != "hopp" or cfg.env.time_penalty != 0:
         raise SystemExit("catch_stats: needs HO-PP with env.time_penalty=0")
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
     pol = algo.make_policy()
     E = args.episodes
     env = make_batch_env(cfg.env, E, args.seed)

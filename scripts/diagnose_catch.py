@@ -22,10 +22,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ddfg import config as C  # noqa: E402
-from ddfg.algos import build  # noqa: E402
 from ddfg.envs.registry import (
-    env_spec,  # noqa: E402
     make_batch_env,  # noqa: E402
 )
 from learner import checkpoint as ckpt  # noqa: E402
@@ -60,10 +57,7 @@ def main() -> None:
     ap.add_argument("checkpoint")
     ap.add_argument("--episodes", type=int, default=10)
     args = ap.parse_args()
-    state = ckpt.load(args.checkpoint)
-    cfg = C.from_dict(C.with_defaults(state["config"]))
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
+    state, cfg, algo = ckpt.load_algo(args.checkpoint)
     pol = algo.make_policy()
     net = pol.net if hasattr(pol, "net") else algo.net
     env = make_batch_env(cfg.env, args.episodes, 12345)

@@ -52,6 +52,17 @@ def by_order(f, b: int, actions: torch.Tensor) -> dict[str, torch.Tensor]:
     return out
 
 
+def greedy_step(net, env, obs, st, avail, prev, hidden):
+    """One greedy step of a DDFG net on a batch env (evaluation graph, epsilon 0) ->
+    (adjacency, factors, greedy joint actions Long[E, N], next hidden), without grad."""
+    with torch.no_grad():
+        h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
+        adj, _ = net.sample_graph(h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True)
+        f = net.factors(h, adj)
+        greedy = net.greedy(f, torch.as_tensor(avail, dtype=torch.bool))
+    return adj, f, greedy, hidden_new
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("checkpoint")
@@ -69,14 +80,8 @@ def main() -> None:
     gaps, parts = [], {}
     live = np.ones(args.episodes, dtype=bool)  # episodes still running (all caught: done)
     for _t in range(cfg.env.max_steps):
+        adj, f, greedy, hidden_new = greedy_step(net, env, obs, st, avail, prev, hidden)
         with torch.no_grad():
-            h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-            adj, _ = net.sample_graph(
-                h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True
-            )
-            f = net.factors(h, adj)
-            av = torch.as_tensor(avail, dtype=torch.bool)
-            greedy = net.greedy(f, av)
             q_greedy = f.value_at(greedy)
         apos, ppos, palive = env.agent_positions, env.prey_positions, env.prey_alive
         for b in range(args.episodes):

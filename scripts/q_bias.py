@@ -27,6 +27,7 @@ from learner import checkpoint as ckpt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from catch_stats import keep_going  # noqa: E402
+from diagnose_catch import greedy_step  # noqa: E402
 
 
 def reward_scale(q_buffer: dict) -> float:
@@ -63,13 +64,8 @@ def main() -> None:
     live = np.ones(E, dtype=bool)
     qs, rs, valid = np.zeros((E, T)), np.zeros((E, T)), np.zeros((E, T), dtype=bool)
     for t in range(T):
+        _, f, greedy, hidden = greedy_step(net, env, obs, st, avail, prev, hidden)
         with torch.no_grad():
-            h, hidden = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-            adj, _ = net.sample_graph(
-                h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True
-            )
-            f = net.factors(h, adj)
-            greedy = net.greedy(f, torch.as_tensor(avail, dtype=torch.bool))
             qs[:, t] = f.value_at(greedy).numpy()
         valid[:, t] = live
         obs, st, avail, r, term, trunc = env.step(greedy.numpy())

@@ -29,7 +29,7 @@ from learner import checkpoint as ckpt  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from catch_stats import keep_going  # noqa: E402
-from diagnose_catch import by_order  # noqa: E402
+from diagnose_catch import by_order, greedy_step  # noqa: E402
 
 CATCH, STAY = 5, 4
 
@@ -63,13 +63,8 @@ def main() -> None:
     by_catchers = {}  # failed prey-steps by how many agents caught at them
     gaps, parts = [], {}
     for _t in range(cfg.env.max_steps):
+        _, f, greedy, hidden_new = greedy_step(net, env, obs, st, avail, prev, hidden)
         with torch.no_grad():
-            h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-            adj, _ = net.sample_graph(
-                h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True
-            )
-            f = net.factors(h, adj)
-            greedy = net.greedy(f, torch.as_tensor(avail, dtype=torch.bool))
             q_greedy = f.value_at(greedy)
         act = greedy.numpy()
         apos, ppos, palive = env.agent_positions, env.prey_positions, env.prey_alive

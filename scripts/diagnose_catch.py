@@ -67,11 +67,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("checkpoint")
     ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=12345)
     args = ap.parse_args()
+    torch.manual_seed(args.seed)  # the uniform graph's draws: reruns agree
     state, cfg, algo = ckpt.load_algo(args.checkpoint)
     pol = algo.make_policy()
     net = pol.net if hasattr(pol, "net") else algo.net
-    env = make_batch_env(cfg.env, args.episodes, 12345)
+    env = make_batch_env(cfg.env, args.episodes, args.seed)
     obs, st, avail = env.reset()
     N, k = env.n_agents, cfg.env.n_catchers
     hidden = pol.initial_state(args.episodes)

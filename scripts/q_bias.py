@@ -53,6 +53,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=100)
     ap.add_argument("--seed", type=int, default=999)
     args = ap.parse_args()
+    torch.manual_seed(args.seed)  # the uniform graph's draws: reruns agree
     state, cfg, algo = ckpt.load_algo(args.checkpoint)
     pol = algo.make_policy()
     net = pol.net if hasattr(pol, "net") else algo.net

@@ -58,7 +58,7 @@ def test_a_bad_sweep_is_named_before_anything_starts(tmp_path):
         load_sweep(sweep_file(tmp_path, 200, seed=[1]), tmp_path / "runs")
 
 
-@pytest.mark.parametrize("name", ["hopp-small", "hopp-paper"])
+@pytest.mark.parametrize("name", ["hopp-small", "hopp-paper", "hopp-small-codes-rules"])
 def test_the_example_sweeps_load(name):
     sweep = load_sweep(C.CONFIG_DIR / "sweeps" / f"{name}.yaml")
     assert len({r.name for r in sweep.runs}) == len(sweep.runs) >= 12
@@ -111,3 +111,16 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
     assert read_jsonl(metrics)[-1].get("final")  # stopped cleanly, not killed
     assert run_state(out / "vdn-s0", 10_000_000) == "unfinished"
     assert not (out / "qmix-s0").exists()  # the sweep did not go on to the next run
+
+
+def test_the_codes_rules_grid_trains_ddfg_as_the_codes_rules_config_does():
+    # the sweep repeats codes-rules.yaml's keys as overrides: if one file changes alone,
+    # the grid's DDFG row would no longer be the recipe docs/fidelity.md reports
+    sweep = load_sweep(C.CONFIG_DIR / "sweeps" / "hopp-small-codes-rules.yaml")
+    run = next(r for r in sweep.runs if r.name.startswith("ddfg-"))
+    grid = C.load_config(None, run.overrides)
+    shared = [o for o in run.overrides if not o.startswith("algo.")]  # budget, penalty, ...
+    ref = C.load_config(str(C.CONFIG_DIR / "experiments" / "codes-rules.yaml"), shared)
+    assert grid.env == ref.env and grid.algo == ref.algo
+    vdn = next(r for r in sweep.runs if r.name.startswith("vdn-"))
+    assert C.load_config(None, vdn.overrides).env.catch_neighbourhood == 4

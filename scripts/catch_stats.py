@@ -54,7 +54,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=777)
     args = ap.parse_args()
-    torch.manual_seed(args.seed)  # the uniform graph's draws: reruns agree
+    torch.manual_seed(args.seed)  # --seed picks the sampled graph's draws too
     state, cfg, algo = ckpt.load_algo(args.checkpoint)
     if cfg.env.name != "hopp" or cfg.env.time_penalty != 0:
         raise SystemExit("catch_stats: needs HO-PP with env.time_penalty=0")

@@ -53,7 +53,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=100)
     ap.add_argument("--seed", type=int, default=999)
     args = ap.parse_args()
-    torch.manual_seed(args.seed)  # the uniform graph's draws: reruns agree
+    torch.manual_seed(args.seed)  # --seed picks the sampled graph's draws too
     state, cfg, algo = ckpt.load_algo(args.checkpoint)
     pol = algo.make_policy()
     net = pol.net if hasattr(pol, "net") else algo.net

@@ -165,10 +165,11 @@ class ReplayConfig:
 class EvalConfig:
     every_env_steps: int = 2000
     episodes: int = 10
-    graph: Literal["sample", "most_probable", "mode", "topk"] = "sample"
+    graph: Literal["sample", "most_probable", "mode", "topk", "uniform"] = "sample"
     """Evaluation graph: sample (draw as in training) | most_probable (each factor's most
     probable set) | mode (support of its most probable count vector) | topk (each factor's
-    Dmax most probable agents, ties at random: the paper's code). See README."""
+    Dmax most probable agents, ties at random: the paper's code) | uniform (draw as in
+    training from a uniform policy instead: the same Q without the learned graph). See README."""
     background: bool = True
     """Evaluate in a thread beside training, on the weights of the moment it was due."""
 

@@ -51,6 +51,7 @@ __all__ = [
     "top_agents",
     "set_log_prob",
     "set_log_prob_inclusion_exclusion",
+    "uniform_probs",
 ]
 
 GRAPH_POLICY_KINDS = ("learned", "random")
@@ -588,9 +589,20 @@ class GraphPolicy(nn.Module):
             b1 = self.hyper_b1(cond).view(b, 1, self.embed_dim)
             z = torch.relu(torch.bmm(hidden, w1) + b1)  # [B, N, E]
             logits = self.action(z)  # [B, N, M]
-        if alive is not None:
-            # Envs with nobody alive get a uniform column so the softmax stays finite.
-            nobody = ~alive.any(dim=1, keepdim=True)  # [B, 1]
-            logits = logits.masked_fill(nobody[:, :, None], 0.0)
-            logits = logits.masked_fill(~(alive | nobody)[:, :, None], -math.inf)
-        return torch.softmax(logits, dim=1)
+        return agent_softmax(logits, alive)
+
+
+def agent_softmax(logits: Tensor, alive: Tensor | None = None) -> Tensor:
+    """logits Tensor[B, N, M] -> probs [B, N, M]: softmax over the agents of each factor,
+    dead agents exactly 0; an env with no alive agent gets a uniform column (avoids NaN)."""
+    if alive is not None:
+        nobody = ~alive.any(dim=1, keepdim=True)  # [B, 1]
+        logits = logits.masked_fill(nobody[:, :, None], 0.0)
+        logits = logits.masked_fill(~(alive | nobody)[:, :, None], -math.inf)
+    return torch.softmax(logits, dim=1)
+
+
+def uniform_probs(alive: Tensor, n_factors: int) -> Tensor:
+    """alive BoolTensor[B, N] -> probs [B, N, M]: every factor uniform over the alive agents
+    (what ``kind="random"`` gives; ``eval.graph=uniform`` puts it under a learned policy)."""
+    return agent_softmax(alive.new_zeros(*alive.shape, n_factors, dtype=torch.float), alive)

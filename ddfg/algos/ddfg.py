@@ -42,6 +42,7 @@ from ddfg.graph_policy import (
     mode_sets,
     most_probable_sets,
     top_agents,
+    uniform_probs,
 )
 from ddfg.maxplus import max_plus, max_plus_paper_code
 from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
@@ -235,6 +236,9 @@ class DDFGPolicy(RecurrentPolicy):
             ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
         probs = self.graph_probs(h, state, alive)
+        if greedy and self.eval_graph == "uniform":
+            # the same Q under a uniform graph: what the learned graph adds, at one checkpoint
+            probs = uniform_probs(alive, probs.shape[-1])
         if greedy and self.eval_graph == "most_probable":
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":

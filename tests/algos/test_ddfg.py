@@ -89,6 +89,45 @@ def test_distinct_draws_refuse_an_evaluation_graph_of_the_other_law(graph):
         C.load_config(None, TINY_HOPP + ["algo.graph_draws=distinct", f"eval.graph={graph}"])
 
 
+@pytest.mark.parametrize("draws", ["replacement", "distinct"])
+def test_eval_graph_uniform_ignores_a_peaked_learned_policy(draws):
+    """``eval.graph=uniform``: the evaluation graph of a trained learned policy is drawn
+    uniformly over the alive agents, as ``graph_policy=random`` would; ``sample`` follows
+    the policy. A policy peaked on agent 3 puts it in nearly every factor; uniform does not."""
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec
+
+    nets = {}
+    for graph in ("sample", "uniform"):
+        cfg = C.load_config(None, TINY_HOPP + [f"eval.graph={graph}", f"algo.graph_draws={draws}"])
+        nets[graph] = build(cfg, env_spec(cfg)).net
+    nets["uniform"].load_state_dict(nets["sample"].state_dict())
+    G, N, M, H = 400, cfg.env.n_agents, nets["sample"].n_factors, cfg.algo.hidden_dim
+    h = torch.zeros(G, N, H)
+    h[:, 3] = 1.0  # only agent 3's hidden state is non-zero ...
+    with torch.no_grad():  # ... and a large output layer turns it into a peak on agent 3
+        graph = nets["sample"].graph
+        graph.action.weight.fill_(5.0)
+        nets["uniform"].graph.load_state_dict(graph.state_dict())
+    state = torch.randn(G, env_spec(cfg).state_dim)
+    alive = torch.ones(G, N, dtype=torch.bool)
+    alive[G // 2 :, 0] = False  # agent 0 is dead in the second half of the envs
+    share = {}
+    for graph, net in nets.items():
+        torch.manual_seed(1)
+        adj, logp = net.sample_graph(h, state, alive, greedy=True)
+        assert adj.shape == (G, N, M) and torch.isfinite(logp).all()
+        assert not adj[G // 2 :, 0].any()  # never a dead agent
+        share[graph] = adj[: G // 2].float().mean((0, 2))  # how often each agent is in a factor
+    assert share["sample"][3] > 0.95
+    # uniform: every agent equally often, agent 3 no more than the others
+    assert (share["uniform"] - share["uniform"].mean()).abs().max() < 0.05
+    assert share["uniform"][3] < 0.8
+    # training's draws (greedy=False) still follow the policy under eval.graph=uniform
+    adj, _ = nets["uniform"].sample_graph(h, state, alive, greedy=False)
+    assert adj[:, 3].float().mean() > 0.95
+
+
 @pytest.mark.parametrize("kind", ["random", "full", "none"])
 def test_fixed_graph_policies_have_no_graph_training(kind):
     cfg = C.load_config(None, TINY_HOPP + [f"algo.graph_policy={kind}"])

@@ -8,12 +8,16 @@ A sweep file names the axes of the grid and the seeds::
     axes:                        # axis -> {label: overrides}; the grid is their product
       algo: {ddfg: [algo.name=ddfg], vdn: [algo.name=vdn]}
       penalty: {p1: [env.penalty=-1]}
+      rules:                     # a label may bring its own config file (instead of the
+        codes: {config: ../experiments/codes-rules.yaml, overrides: []}   # sweep's)
     seeds: [0, 1]
     max_parallel: 2              # runs at once on this machine (--max-parallel overrides)
 
 Each run is ``ddfg train`` in its own process, named ``<label>-<label>-s<seed>`` (axes in
 file order), with its own ports (so processes-mode runs never collide) and its log beside
-its directory. The sweep resumes: a finished run (its last metrics line at its budget) is
+its directory. A run's config file is its label's (``{config: FILE, overrides: [...]}``,
+at most one per run) or else the sweep's ``config``; paths are relative to the sweep file.
+The sweep resumes: a finished run (its last metrics line at its budget) is
 skipped, an unfinished one resumed with ``--resume``. A run that fails is reported and the
 others go on; the exit status is non-zero if any failed. SIGTERM (or Ctrl-C) stops the
 sweep: each running run gets SIGTERM and checkpoints, and the next call resumes it.
@@ -53,6 +57,9 @@ class SweepRun:
     seed: int
     total_env_steps: int = 0
     """Its budget (from its config): a run dir whose metrics reached it is done."""
+    config: str | None = None
+    """The config file it starts from (its label's, else the sweep's)."""
+    """Its budget (from its config): a run dir whose metrics reached it is done."""
 
 
 @dataclass
@@ -70,6 +77,26 @@ def _as_list(v, where: str) -> list[str]:
     if isinstance(v, list) and all(isinstance(x, str) for x in v):
         return list(v)
     raise C.ConfigError(f"sweep: {where} must be key=value strings, got {v!r}")
+
+
+def _label(v, where: str, relative_to: Path) -> tuple[str | None, list[str]]:
+    """An axis label's (config file or None, overrides): a list of key=value strings, or a
+    mapping ``{config: FILE, overrides: [...]}``."""
+    if not isinstance(v, dict):
+        return None, _as_list(v, where)
+    if set(v) - {"config", "overrides"}:
+        extra = sorted(set(v) - {"config", "overrides"})
+        raise C.ConfigError(f"sweep: {where} has unknown keys {extra} (known: config, overrides)")
+    return _resolve(v.get("config"), relative_to), _as_list(v.get("overrides") or [], where)
+
+
+def _resolve(config, relative_to: Path) -> str | None:
+    if config is None:
+        return None
+    path = Path(config) if Path(config).is_absolute() else relative_to / config
+    if not path.is_file():
+        raise C.ConfigError(f"sweep: config file not found: {config} (looked for {path})")
+    return str(path)
 
 
 def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
@@ -91,21 +118,26 @@ def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
     seeds = data.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
         raise C.ConfigError(f"sweep {path}: seeds must be a non-empty list of ints")
+    here = Path(path).parent
+    config = _resolve(data.get("config"), here)
     runs = []
     choices = [
-        [(label, _as_list(v, f"axes.{a}.{label}")) for label, v in axes[a].items()] for a in axes
+        [(label, *_label(v, f"axes.{a}.{label}", here)) for label, v in axes[a].items()]
+        for a in axes
     ]
     for combo in itertools.product(*choices):
-        labels = [str(label) for label, _ in combo]
-        over = base + [o for _, ovs in combo for o in ovs]
+        labels = [str(label) for label, _, _ in combo]
+        own = [(str(label), cfg) for label, cfg, _ in combo if cfg is not None]
+        if len(own) > 1:
+            names = ", ".join(label for label, _ in own)
+            raise C.ConfigError(f"sweep {path}: labels {names} each bring a config file")
+        over = base + [o for _, _, ovs in combo for o in ovs]
         for seed in seeds:
             run_name = "-".join([*labels, f"s{seed}"])
-            runs.append(SweepRun(run_name, [*over, f"run.seed={seed}"], seed))
+            run_config = own[0][1] if own else config
+            runs.append(SweepRun(run_name, [*over, f"run.seed={seed}"], seed, config=run_config))
     if len({r.name for r in runs}) != len(runs):
         raise C.ConfigError(f"sweep {path}: two runs would share a name (labels repeat)")
-    config = data.get("config")
-    if config is not None:
-        config = str((Path(path).parent / config) if not Path(config).is_absolute() else config)
     sweep = Sweep(
         name,
         runs,
@@ -113,12 +145,12 @@ def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
         max_parallel=int(data.get("max_parallel", 1)),
         out=Path(out) if out else Path("runs") / "sweeps" / name,
     )
-    budgets: dict[tuple[str, ...], int] = {}
+    budgets: dict[tuple, int] = {}
     for r in runs:  # every run's config must load (names the bad key before any start);
         # the seed changes no key's validity: one load per grid point
-        point = tuple(o for o in r.overrides if not o.startswith("run.seed="))
+        point = (r.config, *(o for o in r.overrides if not o.startswith("run.seed=")))
         if point not in budgets:
-            budgets[point] = C.load_config(sweep.config, r.overrides).run.total_env_steps
+            budgets[point] = C.load_config(r.config, r.overrides).run.total_env_steps
         r.total_env_steps = budgets[point]
     return sweep
 
@@ -150,8 +182,8 @@ def _command(
 ) -> list[str]:
     """The ``ddfg train`` arguments of one run (after ``python -m launch.cli``)."""
     cmd = ["train"]
-    if sweep.config:
-        cmd += ["--config", sweep.config]
+    if run.config:
+        cmd += ["--config", run.config]
     if resume:
         cmd.append("--resume")
     if ray_address:

@@ -8,7 +8,7 @@ import yaml
 
 from ddfg import config as C
 from ddfg.records import read_jsonl
-from launch.sweep import load_sweep, run_state, run_sweep
+from launch.sweep import _command, load_sweep, run_state, run_sweep
 from tests.algos.helpers import MATRIX_RUN
 
 
@@ -113,14 +113,39 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
     assert not (out / "qmix-s0").exists()  # the sweep did not go on to the next run
 
 
-def test_the_codes_rules_grid_trains_ddfg_as_the_codes_rules_config_does():
-    # the sweep repeats codes-rules.yaml's keys as overrides: if one file changes alone,
-    # the grid's DDFG row would no longer be the recipe docs/fidelity.md reports
-    sweep = load_sweep(C.CONFIG_DIR / "sweeps" / "hopp-small-codes-rules.yaml")
+def test_the_codes_rules_grid_trains_ddfg_from_the_codes_rules_config(tmp_path):
+    # its DDFG label brings experiments/codes-rules.yaml (the recipe docs/fidelity.md
+    # reports); the baselines start from the defaults on the same env rules
+    sweep = load_sweep(C.CONFIG_DIR / "sweeps" / "hopp-small-codes-rules.yaml", tmp_path)
+    recipe = str(C.CONFIG_DIR / "experiments" / "codes-rules.yaml")
     run = next(r for r in sweep.runs if r.name.startswith("ddfg-"))
-    grid = C.load_config(None, run.overrides)
-    shared = [o for o in run.overrides if not o.startswith("algo.")]  # budget, penalty, ...
-    ref = C.load_config(str(C.CONFIG_DIR / "experiments" / "codes-rules.yaml"), shared)
-    assert grid.env == ref.env and grid.algo == ref.algo
+    assert run.config is not None and run.config.endswith("codes-rules.yaml")
+    cfg = C.load_config(run.config, run.overrides)
+    assert cfg.algo == C.load_config(recipe, run.overrides).algo
+    assert cfg.algo.explore_bias_std == 3.0 and cfg.algo.td_over_late_weight == 3.0
+    assert cfg.run.total_env_steps == 500_000  # base overrides come after the file
+    cmd = _command(sweep, run, 0, resume=False)
+    assert cmd[cmd.index("--config") + 1] == run.config
     vdn = next(r for r in sweep.runs if r.name.startswith("vdn-"))
-    assert C.load_config(None, vdn.overrides).env.catch_neighbourhood == 4
+    assert vdn.config is None and "--config" not in _command(sweep, vdn, 1, resume=False)
+    base = C.load_config(None, vdn.overrides)
+    assert base.env == cfg.env and base.env.catch_neighbourhood == 4
+    assert base.algo.explore_bias_std == 0.0
+
+
+def test_a_label_config_replaces_the_sweeps_and_two_in_one_run_are_refused(tmp_path):
+    (tmp_path / "a.yaml").write_text("algo:\n  gamma: 0.9\n")
+    (tmp_path / "b.yaml").write_text("algo:\n  gamma: 0.8\n")
+    axes = {"algo": {"vdn": ["algo.name=vdn"], "qa": {"config": "a.yaml", "overrides": []}}}
+    sweep = load_sweep(sweep_file(tmp_path, 200, config="b.yaml", axes=axes), tmp_path / "r")
+    gammas = {r.name: C.load_config(r.config, r.overrides).algo.gamma for r in sweep.runs}
+    assert gammas == {"vdn-s0": 0.8, "qa-s0": 0.9}
+    two = {**axes, "other": {"x": {"config": "b.yaml"}}}
+    with pytest.raises(C.ConfigError, match="qa, x each bring a config file"):
+        load_sweep(sweep_file(tmp_path, 200, axes=two), tmp_path / "r")
+    missing = {"algo": {"qa": {"config": "nope.yaml"}}}
+    with pytest.raises(C.ConfigError, match="config file not found: nope.yaml"):
+        load_sweep(sweep_file(tmp_path, 200, axes=missing), tmp_path / "r")
+    typo = {"algo": {"qa": {"confg": "a.yaml"}}}
+    with pytest.raises(C.ConfigError, match=r"axes.algo.qa has unknown keys \['confg'\]"):
+        load_sweep(sweep_file(tmp_path, 200, axes=typo), tmp_path / "r")

@@ -1,8 +1,9 @@
 # The reduced HO-PP grid of hopp-small.yaml on the env rules of the code behind the paper's
 # curves (catch from the 4 orthogonal cells, moves into occupied cells allowed): the
-# like-for-like comparison with the paper's table. DDFG runs with the exploration and the
-# loss schedule of experiments/codes-rules.yaml (on these rules its defaults stay on the
-# "never catch" plateau, docs/fidelity.md §4.6-4.8); the baselines with their defaults.
+# like-for-like comparison with the paper's table. DDFG runs from experiments/codes-rules.yaml
+# (its exploration and loss schedule: on these rules its defaults stay on the "never catch"
+# plateau, docs/fidelity.md §4.6-4.8); the baselines with their defaults. The env rules are
+# in base too, so that every row plays the same game whatever codes-rules.yaml holds.
 #   ddfg sweep --config deploy/configs/sweeps/hopp-small-codes-rules.yaml
 #   ddfg report runs/sweeps/hopp-small-codes-rules/*-s? --out docs/report-small-codes-rules
 name: hopp-small-codes-rules
@@ -10,10 +11,7 @@ base: [run.total_env_steps=500000, env.penalty=-1, env.time_penalty=0, checkpoin
        env.catch_neighbourhood=4, env.mask_occupied=false]
 axes:
   algo:
-    ddfg: [algo.name=ddfg, algo.explore_bias_std=3.0, algo.explore_bias_anneal_start=700000,
-           algo.explore_bias_anneal_steps=1, algo.td_over_anneal_start=300000,
-           algo.td_over_anneal_steps=200000, algo.td_over_late_weight=3.0,
-           algo.td_over_late_start=700000]
+    ddfg: {config: ../experiments/codes-rules.yaml, overrides: [algo.name=ddfg]}
     vdn: [algo.name=vdn]
     qmix: [algo.name=qmix]
     dcg: [algo.name=dcg]

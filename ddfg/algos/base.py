@@ -148,6 +148,16 @@ class RecurrentPolicy(Policy):
         raise NotImplementedError
 
 
+def load_optimizer(opt: torch.optim.Optimizer, state: dict) -> None:
+    """Restore an optimiser's moments and step counts from a checkpoint, but keep the
+    learning rates it was built with (the config's): a run resumed or branched with a
+    new ``algo.lr_*`` trains at that rate, not silently at the checkpoint's."""
+    lrs = [group["lr"] for group in opt.param_groups]
+    opt.load_state_dict(state)
+    for group, lr in zip(opt.param_groups, lrs, strict=True):
+        group["lr"] = lr
+
+
 class Algorithm:
     """The learner's side of an algorithm family."""
 

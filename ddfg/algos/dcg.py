@@ -23,7 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, load_optimizer
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import greedy_where_bootstrapped, masked_mean, prev_actions
 from ddfg.algos.settings import MaxPlusSettings
@@ -162,7 +162,7 @@ class PairwiseCG(Algorithm):
     def load_state_dict(self, state: dict) -> None:
         self.net.load_state_dict(state["net"])
         self.target.load_state_dict(state["target"])
-        self.q_opt.load_state_dict(state["q_opt"])
+        load_optimizer(self.q_opt, state["q_opt"])
         self.last_target_update = int(state["last_target_update"])
 
 

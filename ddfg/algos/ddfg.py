@@ -20,7 +20,13 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, relative_action_bias
+from ddfg.algos.base import (
+    Algorithm,
+    RecurrentPolicy,
+    epsilon_greedy,
+    load_optimizer,
+    relative_action_bias,
+)
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import (
     gae,
@@ -606,11 +612,11 @@ class DDFG(Algorithm):
         self.vheads.load_state_dict(state["vheads"])
         self.target.load_state_dict(state["target"])
         self.target_v.load_state_dict(state["target_v"])
-        self.q_opt.load_state_dict(state["q_opt"])
+        load_optimizer(self.q_opt, state["q_opt"])
         if self.v_opt is not None:
-            self.v_opt.load_state_dict(state["v_opt"])
+            load_optimizer(self.v_opt, state["v_opt"])
         if self.g_opt is not None:
-            self.g_opt.load_state_dict(state["g_opt"])
+            load_optimizer(self.g_opt, state["g_opt"])
             # checkpoints before graph_entropy_target: the configured weight
             self.entropy_coef = float(state.get("entropy_coef", self.cfg.algo.entropy_coef))
         self.last_target_update = int(state["last_target_update"])

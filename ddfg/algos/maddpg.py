@@ -36,7 +36,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, load_optimizer
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_mean, prev_actions
 from ddfg.config import AlgoConfig
@@ -248,6 +248,6 @@ class MADDPG(Algorithm):
         self.critic.load_state_dict(state["critic"])
         self.target_actor.load_state_dict(state["target_actor"])
         self.target_critic.load_state_dict(state["target_critic"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        load_optimizer(self.actor_opt, state["actor_opt"])
+        load_optimizer(self.critic_opt, state["critic_opt"])
         self.steps = int(state["steps"])

@@ -24,7 +24,13 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, relative_action_bias
+from ddfg.algos.base import (
+    Algorithm,
+    RecurrentPolicy,
+    epsilon_greedy,
+    load_optimizer,
+    relative_action_bias,
+)
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
 from ddfg.config import AlgoConfig
@@ -234,7 +240,7 @@ class MixingAlgorithm(Algorithm):
         if self.mixer is not None:
             self.mixer.load_state_dict(state["mixer"])
             self.target_mixer.load_state_dict(state["target_mixer"])
-        self.opt.load_state_dict(state["opt"])
+        load_optimizer(self.opt, state["opt"])
         self.last_target_update = int(state["last_target_update"])
 
 

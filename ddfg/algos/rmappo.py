@@ -23,7 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from ddfg.algos import register
-from ddfg.algos.base import Algorithm, RecurrentPolicy
+from ddfg.algos.base import Algorithm, RecurrentPolicy, load_optimizer
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import gae, masked_mean, prev_actions
 from ddfg.config import AlgoConfig
@@ -241,8 +241,8 @@ class RMAPPO(Algorithm):
         self.net.load_state_dict(state["net"])
         self.critic.load_state_dict(state["critic"])
         self.value_norm.load_state_dict(state["value_norm"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        load_optimizer(self.actor_opt, state["actor_opt"])
+        load_optimizer(self.critic_opt, state["critic_opt"])
 
 
 __all__ = ["RMAPPO", "RMAPPOPolicy", "RMAPPOSettings", "ppo_losses"]

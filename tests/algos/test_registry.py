@@ -87,3 +87,36 @@ def test_a_toy_family_is_one_module_plus_one_yaml(toy_family, tmp_path):
 def test_settings_must_come_from_the_common_base():
     with pytest.raises(TypeError, match="subclass ddfg.config.AlgoConfig"):
         algos.register("bad", settings=dict)
+
+
+@pytest.mark.parametrize("name", ["ddfg", "qmix", "dcg", "rmappo", "maddpg"])
+def test_a_loaded_checkpoint_keeps_the_configs_learning_rates(name):
+    """Resuming (or branching) with a new ``algo.lr_*``: the optimisers take their moments
+    from the checkpoint but train at the config's rates, not the checkpoint's."""
+    import torch
+
+    from tests.algos.helpers import TINY, tiny_batch
+
+    extra = ["algo.graph_policy=learned", "algo.n_factors=3"] if name == "ddfg" else []
+    cfg = C.load_config(None, [*TINY, f"algo.name={name}", *extra])
+    torch.manual_seed(0)
+    old, batch = tiny_batch(cfg, store_logp=True)
+    old.update(batch)
+    if old.uses_graph_buffer:
+        old.graph_update(batch)
+
+    def optimisers(algo):
+        return {k: v for k, v in vars(algo).items() if isinstance(v, torch.optim.Optimizer)}
+
+    assert optimisers(old)
+    for opt in optimisers(old).values():  # the checkpoint was trained at other rates
+        for group in opt.param_groups:
+            group["lr"] = 0.123
+    state = old.state_dict()
+    new = algos.build(cfg, old.spec)
+    configured = {k: [g["lr"] for g in o.param_groups] for k, o in optimisers(new).items()}
+    new.load_state_dict(state)
+    for k, opt in optimisers(new).items():
+        assert [g["lr"] for g in opt.param_groups] == configured[k] != [0.123]
+        moments = [s["exp_avg"] for s in opt.state.values()]
+        assert moments and all(m.abs().sum() > 0 for m in moments[:1])  # Adam state restored

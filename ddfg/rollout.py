@@ -216,9 +216,17 @@ class ActorWorker:
 
 
 def evaluate_policy(
-    env, policy: Policy, n_episodes: int, *, seed: int = 0, greedy_graph: bool = True
-) -> dict[str, float]:
-    """Greedy evaluation: epsilon 0, the most probable graph; the first episode of each env."""
+    env,
+    policy: Policy,
+    n_episodes: int,
+    *,
+    seed: int = 0,
+    greedy_graph: bool = True,
+    per_episode: bool = False,
+) -> dict:
+    """Greedy evaluation: epsilon 0, the most probable graph; the first episode of each env.
+    ``per_episode``: also ``test_returns``, each env's return in env order (two policies on
+    envs of the same seed play the same start states: a paired comparison)."""
     if env.n_envs < n_episodes:
         raise ValueError(f"eval env has {env.n_envs} envs, need {n_episodes}")
     worker = ActorWorker(env, policy, seed=seed, epsilon=0.0, greedy_graph=greedy_graph)
@@ -252,6 +260,8 @@ def evaluate_policy(
         "test_length_mean": float(lens.mean()),
     }
     out.update(graphs.summary())
+    if per_episode:
+        out["test_returns"] = [float(returns[i]) for i in sorted(first)]
     for k in sorted({k for i in first for k in metrics[i]}):
         v = np.array([metrics[i].get(k, np.nan) for i in first], dtype=float)
         if np.isfinite(v).any():

@@ -59,14 +59,12 @@ class SweepRun:
     """Its budget (from its config): a run dir whose metrics reached it is done."""
     config: str | None = None
     """The config file it starts from (its label's, else the sweep's)."""
-    """Its budget (from its config): a run dir whose metrics reached it is done."""
 
 
 @dataclass
 class Sweep:
     name: str
     runs: list[SweepRun]
-    config: str | None = None
     max_parallel: int = 1
     out: Path = field(default_factory=Path)
 
@@ -141,7 +139,6 @@ def load_sweep(path: str | Path, out: str | Path | None = None) -> Sweep:
     sweep = Sweep(
         name,
         runs,
-        config=config,
         max_parallel=int(data.get("max_parallel", 1)),
         out=Path(out) if out else Path("runs") / "sweeps" / name,
     )

@@ -241,10 +241,11 @@ class DDFGPolicy(RecurrentPolicy):
                 self.fixed_adj if self.kind == "full" else torch.zeros(N, 0, dtype=torch.bool)
             ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
-        probs = self.graph_probs(h, state, alive)
         if greedy and self.eval_graph == "uniform":
             # the same Q under a uniform graph: what the learned graph adds, at one checkpoint
-            probs = uniform_probs(alive, probs.shape[-1])
+            probs = uniform_probs(alive, self.n_factors)
+        else:
+            probs = self.graph_probs(h, state, alive)
         if greedy and self.eval_graph == "most_probable":
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":

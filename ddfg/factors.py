@@ -95,6 +95,16 @@ class Factors:
             scale={d: s[idx] for d, s in self.scale.items()},
         )
 
+    def leave_one_out(self) -> Factors:
+        """G * M graphs, detached: row g * M + j is graph g without its sampled factor j
+        (the identity factors and the other M - 1 kept; ``algo.graph_advantage=marginal``)."""
+        G, M = self.unary_cp.shape[0], self.n_factors
+        rows = self.rows(torch.arange(G, device=self.unary_cp.device).repeat_interleave(M))
+        drop = torch.arange(M, device=self.unary_cp.device).repeat(G).unsqueeze(-1)  # [G*M, 1]
+        for g in rows.groups.values():
+            g.valid = g.valid & (g.index != drop)
+        return rows
+
     @torch.no_grad()
     def graph(self, avail: Tensor | None = None) -> FactorGraph:
         """Dense, scaled, detached tables for max-plus; order-1 sampled factors fold into unary."""

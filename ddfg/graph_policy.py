@@ -38,6 +38,7 @@ __all__ = [
     "GraphPolicy",
     "adjacency_from_groups",
     "distinct_set_log_prob",
+    "distinct_share",
     "draw_factor_graph",
     "draws_log_prob",
     "factor_agents",
@@ -150,6 +151,21 @@ def factor_orders(adjacency: Tensor) -> Tensor:
     adjacency: BoolTensor[B, N, M] -> LongTensor[B, M].
     """
     return adjacency.sum(dim=1)
+
+
+def distinct_share(adjacency: Tensor) -> float:
+    """The share of the non-empty sampled factors whose agent set no earlier factor of the
+    same graph holds: adjacency Bool[R, N, M] -> a number in [0, 1] (1 if none is empty).
+    Repeated sets merge into one factor, so a graph policy that puts its factors on the
+    same agents has fewer factors than M (the metric ``graph_distinct``)."""
+    R, N, M = adjacency.shape
+    cols = adjacency.transpose(1, 2)  # [R, M, N]
+    same = (cols.unsqueeze(2) == cols.unsqueeze(1)).all(-1)  # [R, M, M]
+    earlier = torch.ones(M, M, dtype=torch.bool, device=adjacency.device).tril(-1)
+    repeat = (same & earlier).any(-1)  # factor k repeats some j < k
+    nonempty = cols.any(-1)
+    n = int(nonempty.sum())
+    return float((nonempty & ~repeat).sum()) / n if n else 1.0
 
 
 def factor_agents(adjacency: Tensor, k: int) -> Tensor:

@@ -493,3 +493,46 @@ def test_factors_interaction_is_each_factors_scaled_rms_remainder(seed):
                 w = 1.0 / int((orders == d).sum())
                 want = w * np.sqrt((lstsq_residual(table) ** 2).mean())
                 assert float(got[g, j]) == pytest.approx(want, rel=1e-8, abs=1e-12)
+
+
+# ------------------------------------------- leave-one-out contributions (graph_advantage)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:8])
+def test_leave_one_out_is_q_tot_without_one_factors_payoff(seed):
+    heads, h, adj, dmax, actions = random_case(seed)
+    f = build_factors(heads, h, adj, max_order=dmax, scaling="mean")
+    G, N, M = adj.shape
+    loo = f.leave_one_out()
+    with torch.no_grad():
+        got = loo.value_at(actions.repeat_interleave(M, 0)).reshape(G, M)
+        want = f.value_at(actions).unsqueeze(-1) - f.per_factor_at(actions)
+    torch.testing.assert_close(got, want)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:8])
+def test_marginal_contributions_against_brute_force(seed):
+    from ddfg.algos.ddfg import marginal_contributions
+
+    heads, h, adj, dmax, _ = random_case(seed)
+    f = build_factors(heads, h, adj, max_order=dmax, scaling="mean")
+    G, N, M = adj.shape
+    A = heads.n_actions
+    avail = torch.rand(G, N, A, generator=torch.Generator().manual_seed(seed)) < 0.7
+    avail[..., 0] = True
+    got = marginal_contributions(f, lambda fr, av: brute_argmax(fr, N, A, av)[0], avail)
+    assert got.shape == (G, M)
+    joint = torch.tensor(list(itertools.product(range(A), repeat=N)), dtype=torch.long)
+    with torch.no_grad():
+        for g in range(G):
+            ok = avail[g].gather(1, joint.T).all(0)
+            rows = f.rows(torch.full((len(joint),), g, dtype=torch.long))
+            q = rows.value_at(joint).masked_fill(~ok, -torch.inf)
+            per = rows.per_factor_at(joint)
+            for j in range(M):
+                without = (q - per[:, j]).argmax()  # the choice of the graph without j
+                want = float(q.max() - q[without])
+                assert float(got[g, j]) == pytest.approx(want, abs=1e-9)
+                assert float(got[g, j]) >= -1e-9  # an exact greedy never loses by a factor
+                if not adj[g, :, j].any():  # an empty column changes nothing
+                    assert float(got[g, j]) == pytest.approx(0.0, abs=1e-9)

@@ -521,3 +521,21 @@ def test_distinct_set_log_prob_is_stable_for_a_dominant_agent():
     want = brute_force_distinct_probs(p, 3)
     assert math.exp(got[0].item()) == pytest.approx(want[(0, 1, 2)], rel=1e-4)
     assert torch.isfinite(got).all()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_distinct_share_counts_the_sets_no_earlier_factor_holds(seed):
+    from ddfg.graph_policy import distinct_share
+
+    rng = np.random.default_rng(seed)
+    R, N, M = 5, 5, 6
+    adj = rng.random((R, N, M)) < 0.4
+    adj[:, :, 3] = adj[:, :, 1]  # a repeat in every graph
+    adj[0, :, 5] = False  # an empty factor: not counted
+    sets = [[frozenset(np.flatnonzero(adj[r, :, j])) for j in range(M)] for r in range(R)]
+    nonempty = [(r, j) for r in range(R) for j in range(M) if sets[r][j]]
+    first = [(r, j) for r, j in nonempty if sets[r][j] not in sets[r][:j]]
+    got = distinct_share(torch.from_numpy(adj))
+    assert got == pytest.approx(len(first) / len(nonempty))
+    assert got < 1.0
+    assert distinct_share(torch.zeros(2, N, M, dtype=torch.bool)) == 1.0

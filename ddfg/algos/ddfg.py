@@ -41,6 +41,7 @@ from ddfg.coordination import full_pairwise
 from ddfg.factors import Factors, build_factors, factor_v, group
 from ddfg.graph_policy import (
     GraphPolicy,
+    distinct_share,
     draw_factor_graph,
     draws_log_prob,
     factor_agents,
@@ -103,11 +104,15 @@ class DDFGSettings(MaxPlusSettings):
     graph_baseline: Literal["batch", "order"] = "batch"
     """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
     the factors of the same order (no preference for an order by its heads' scale)."""
-    graph_advantage: Literal["value", "interaction"] = "value"
+    graph_advantage: Literal["value", "interaction", "marginal"] = "value"
     """What the graph update rewards a sampled factor for: value (the paper: per-factor GAE
     of Q_j at the greedy joint action minus V_j) | interaction (its table's interaction
     strength, ``Factors.interaction``, standardised over the batch: sets whose agents'
-    payoff is not a sum of one-agent terms, which only a factor can represent)."""
+    payoff is not a sum of one-agent terms, which only a factor can represent) | marginal
+    (what the factor adds to the team's choice, ``marginal_contributions``: Q_tot at the
+    greedy joint action minus Q_tot at the one max-plus picks without that factor,
+    standardised over the batch; a factor whose agents need no coordination, or that
+    repeats a set another factor already holds, changes little and scores about 0)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -358,6 +363,24 @@ def factor_advantages(
     return adv / (std + 1e-8)
 
 
+@torch.no_grad()
+def marginal_contributions(f: Factors, greedy, avail: Tensor) -> Tensor:
+    """Each sampled factor's leave-one-out contribution to the greedy joint action:
+    f: the factors of G graphs with M sampled factors, ``greedy(f, avail) -> Long[G, N]``
+    (max-plus), avail Bool[G, N, A] -> [G, M] = Q_tot(u*) - Q_tot(u*_-j), where u* is
+    the greedy joint action of the whole graph and u*_-j that of the graph without factor
+    j, both scored by the whole graph's Q_tot. It equals factor j's own gain from moving
+    the choice to u* minus what the other factors lose by it, so it is 0 where the factor
+    does not change the choice (agents that need no coordination, mostly a repeated set)
+    and positive where the choice follows it (>= 0 up to max-plus's approximation).
+    Costs M more max-plus runs per graph."""
+    G, M = avail.shape[0], f.n_factors
+    u = greedy(f, avail)
+    u_loo = greedy(f.leave_one_out(), avail.repeat_interleave(M, 0))
+    whole = f.rows(torch.arange(G, device=avail.device).repeat_interleave(M))
+    return f.value_at(u).unsqueeze(-1) - whole.value_at(u_loo).reshape(G, M)
+
+
 def standardised(x: Tensor, mask: Tensor) -> Tensor:
     """x [B, T, M], mask [B, T] -> x centred on its mean and divided by its std over the
     valid steps' factors (0 where the std is 0)."""
@@ -550,6 +573,18 @@ class DDFG(Algorithm):
                 h, _, f = self._factors(rnn, heads, batch)
                 strength = f.interaction().reshape(B, T1, -1)[:, :T]
                 adv = standardised(strength, mask)
+        elif a.graph_advantage == "marginal":
+            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
+            with torch.no_grad():
+                h, _, f = self._factors(rnn, heads, batch)
+                M = batch.adjacency.shape[-1]
+                rows = torch.zeros(B, T1, dtype=torch.bool, device=mask.device)
+                rows[:, :T] = batch.mask.bool()  # the acted-on steps only
+                rows = rows.reshape(-1).nonzero().squeeze(1)
+                avail = batch.avail.reshape(B * T1, N, -1)[rows]
+                contrib = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
+                contrib[rows] = marginal_contributions(f.rows(rows), self.net.greedy, avail)
+                adv = standardised(contrib.reshape(B, T1, M)[:, :T], mask)
         else:
             h, q_j, v_j = self.factor_values(batch, q_nets)
             with torch.no_grad():
@@ -564,6 +599,7 @@ class DDFG(Algorithm):
             old, adv = batch.graph_logp[:, :T][valid], adv[valid]
             members = factor_agents(adj, min(self.net.max_order, N))
         stats = {}
+        distinct = distinct_share(adj)
         for _ in range(a.ppo_epochs):
             probs = self.net.graph_probs(h, state, alive)
             loss, parts = graph_loss(
@@ -590,6 +626,7 @@ class DDFG(Algorithm):
             gap = a.graph_entropy_target - stats["graph_entropy"]
             self.entropy_coef *= math.exp(a.graph_entropy_lr * gap)
         stats["graph_entropy_coef"] = self.entropy_coef
+        stats["graph_distinct"] = distinct
         return stats
 
     def state_dict(self) -> dict:

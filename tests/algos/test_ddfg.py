@@ -10,6 +10,7 @@ import torch
 
 from ddfg import config as C
 from ddfg.algos.ops import prev_actions
+from ddfg.graph_policy import draw_factor_graph
 from ddfg.records import read_jsonl
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
@@ -58,6 +59,8 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
         ("batch", "distinct", "value"),
         ("batch", "replacement", "interaction"),
         ("batch", "distinct", "interaction"),
+        ("batch", "distinct", "marginal"),
+        ("batch", "replacement", "marginal"),
     ],
 )
 def test_graph_update_improves_the_ppo_objective(baseline, draws, advantage):
@@ -386,16 +389,18 @@ def test_graph_entropy_target_moves_the_bonus_weight_and_is_checkpointed():
     assert coefs["low"] < 0.01
 
 
-def test_interaction_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff():
-    """With ``algo.graph_advantage=interaction`` the graph update raises the probability of
-    the agents whose factor table is not additive. The order-2 head is made to give
-    agents 0 and 1 (and only them) a joint payoff: a rank-1 table whose slots are large
-    where both hidden states carry a marker."""
+@pytest.mark.parametrize("advantage", ["interaction", "marginal"])
+def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advantage):
+    """With ``algo.graph_advantage=interaction`` (or ``marginal``) the graph update raises
+    the probability of the agents whose factor table is not additive (whose factor changes
+    the greedy joint action). The order-2 head is made to give agents 0 and 1 (and only
+    them) a joint payoff: a rank-1 table whose slots are large where both hidden states
+    carry a marker."""
     cfg = C.load_config(
         None,
         TINY_HOPP
         + ["algo.graph_policy=learned", "algo.lr_graph=0.01", "algo.graph_draws=distinct"]
-        + ["algo.max_order=2", "algo.graph_advantage=interaction", "algo.n_factors=3"],
+        + ["algo.max_order=2", f"algo.graph_advantage={advantage}", "algo.n_factors=3"],
     )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
@@ -433,9 +438,23 @@ def test_interaction_advantage_moves_the_graph_towards_the_set_with_the_joint_pa
     T = batch.mask.shape[1]
     h_all = rnn(batch.obs, prev_actions(batch.actions))[:, :T][valid]
     state, alive = batch.state[:, :T][valid], batch.alive[:, :T][valid]
-    before = pair_01(algo.net.graph_probs(h_all, state, alive))
+    probs_before = algo.net.graph_probs(h_all, state, alive).detach()
+    before = pair_01(probs_before)
     for _ in range(5):
         algo.graph_update(batch, q_nets=(rnn, algo.net.heads, algo.vheads))
     after = pair_01(algo.net.graph_probs(h_all, state, alive))
     assert before == pytest.approx(0.5)  # uniform over 4 agents
-    assert after > 0.8  # (the value advantage on the same batch: 0.56)
+    if advantage == "interaction":
+        assert after > 0.8  # (the value advantage on the same batch: 0.56)
+        return
+
+    def has_pair_01(probs):  # share of drawn graphs with a factor of agents {0, 1}
+        g = torch.Generator().manual_seed(1)
+        adj = torch.cat([draw_factor_graph(probs, 2, "distinct", generator=g) for _ in range(20)])
+        return float((adj[:, 0] & adj[:, 1]).any(-1).float().mean())
+
+    # marginal scores a repeat of the pair ~0 (the first copy already moves the choice),
+    # so the update makes one factor of the pair likely rather than every factor
+    assert has_pair_01(probs_before) == pytest.approx(1 - (5 / 6) ** 3, abs=0.05)
+    # (the value advantage on the same batch: 0.52; marginal: 0.67)
+    assert has_pair_01(algo.net.graph_probs(h_all, state, alive).detach()) > 0.6

@@ -124,6 +124,15 @@ class AlgoConfig(Settings):
     """> 0: explore_bias_std falls linearly to 0 over this many env steps from
     explore_bias_anneal_start (the learner's count), then stays off; 0: constant. The bias
     finds the first joint catches; held on, it keeps feeding the replay reckless ones."""
+    late_switch_return: float | None = None
+    """null: the late phase (explore_bias's anneal from explore_bias_anneal_start; DDFG's
+    td_over_late_weight from td_over_late_start) starts at those fixed env steps. A number:
+    from explore_bias_anneal_start on it waits for the first evaluation at which the mean
+    greedy test return of the last late_switch_evals evaluations is at least this, and
+    both move by as many env steps: a seed that finds its captures late is not switched
+    before its greedy policy makes them (docs/fidelity.md §4.9). The learner decides and
+    publishes the step with its weights (``late_start`` in metrics.jsonl once it fires)."""
+    late_switch_evals: int = 10
     target_update_episodes: int = 200
     reward_normalisation: bool = True
     reward_norm_mode: Literal["running_scale", "replay_standardise"] = "running_scale"
@@ -147,6 +156,7 @@ class AlgoConfig(Settings):
         self.need(0 <= self.explore_bias_prob <= 1, "explore_bias_prob", "must be in [0, 1]")
         for key in ("explore_bias_anneal_start", "explore_bias_anneal_steps"):
             self.need(getattr(self, key) >= 0, key, "must be >= 0")
+        self.need(self.late_switch_evals >= 1, "late_switch_evals", "must be >= 1")
 
 
 @dataclass

@@ -16,7 +16,7 @@ import torch
 
 from ddfg.algos.base import Policy
 from ddfg.envs.registry import make_batch_env
-from ddfg.schedule import as_schedule, linear
+from ddfg.schedule import as_schedule, linear, shift_for
 from protocol.schema import ARRAYS, EpisodeRecord, EpisodeSpec
 
 if TYPE_CHECKING:
@@ -44,6 +44,7 @@ class ActorWorker:
         stagger: bool = False,
         explore_bias: Callable[[int], float] | float = 0.0,
         explore_bias_prob: float = 1.0,
+        late_floor: int | None = None,
     ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
@@ -52,7 +53,9 @@ class ActorWorker:
         ``explore_bias``: ``algo.explore_bias_std``, or its schedule by global env steps;
         each env's z [A] is drawn at each of its episode starts (0 at step 0: no draws, the
         streams as without it); ``explore_bias_prob``: the chance that an episode's z is
-        drawn at all (else 0)."""
+        drawn at all (else 0); ``late_floor``: with ``algo.late_switch_return``, the step
+        the bias schedule's anneal was set to start at (``explore_bias_anneal_start``): it
+        moves to the learner's ``late_start`` (full bias until the learner sends one)."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
         self.epsilon = as_schedule(epsilon)
@@ -60,6 +63,8 @@ class ActorWorker:
         self.explore_bias = as_schedule(explore_bias)
         self.bias_on = self.explore_bias(0) > 0  # annealed to 0 later: z still drawn
         self.explore_bias_prob = float(explore_bias_prob)
+        self.late_floor = late_floor
+        self.late_shift = shift_for(late_floor is not None, None, late_floor or 0)
         self.gen = torch.Generator().manual_seed(seed)
         # z has its own stream: the bias, on or annealed off, leaves the others' draws alone
         self.bias_gen = torch.Generator().manual_seed(seed + 7_919)
@@ -101,12 +106,25 @@ class ActorWorker:
             z *= (torch.rand(n, 1, generator=self.bias_gen) < self.explore_bias_prob).float()
         return z
 
-    def set_weights(self, tensors: dict, version: int, global_env_steps: int | None = None):
-        """Apply published weights (between steps)."""
+    def set_weights(
+        self,
+        tensors: dict,
+        version: int,
+        global_env_steps: int | None = None,
+        late_start: int | None = None,
+    ):
+        """Apply published weights (between steps); ``late_start``: the learner's
+        ``LateSwitch.start`` (-1 or None: not yet), which moves the bias schedule."""
         self.policy.load_weights(tensors)
         self.weights_version = int(version)
         if global_env_steps is not None:
             self.global_env_steps = int(global_env_steps)
+        self.late_shift = shift_for(self.late_floor is not None, late_start, self.late_floor or 0)
+
+    def bias_scale(self) -> float:
+        """explore_bias's scale now: its schedule at the learner's env steps, moved by the
+        late switch (full until it fires)."""
+        return self.explore_bias(self.global_env_steps - self.late_shift)
 
     def _record_obs(self, envs: np.ndarray, **step: np.ndarray) -> None:
         """Store step t of the envs ``envs``: the arrays of the (T+1)-long fields."""
@@ -117,7 +135,7 @@ class ActorWorker:
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
         eps = self.epsilon(self.global_env_steps)
-        scale = 0.0 if self.bias_z is None else self.explore_bias(self.global_env_steps)
+        scale = 0.0 if self.bias_z is None else self.bias_scale()
         bias = {"action_bias": scale * self.bias_z} if scale > 0 else {}
         out = self.policy.act(
             self.obs,
@@ -343,4 +361,5 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
             a.explore_bias_anneal_start,
         ),
         explore_bias_prob=a.explore_bias_prob,
+        late_floor=None if a.late_switch_return is None else a.explore_bias_anneal_start,
     )

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from ddfg.algos import build
+from ddfg.schedule import LateSwitch
 from ddfg.spec import EnvSpec
 from learner.replay import EpisodeReplay
 
@@ -66,6 +67,9 @@ class Learner:
         # per recent episode: the share of its sampled factors of each order 1..Dmax
         self.recent_orders: collections.deque[np.ndarray] = collections.deque(maxlen=32)
         self._pool: ThreadPoolExecutor | None = None  # for concurrent graph updates
+        self.late_switch = LateSwitch(
+            a.late_switch_return, a.late_switch_evals, a.explore_bias_anneal_start
+        )
 
     # --- data in ---
 
@@ -101,6 +105,7 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
+        self.algo.late_shift = self.late_switch.shift
         self.algo.set_env_steps(self.env_steps)
         if (
             self.graph_buffer is not None
@@ -164,6 +169,7 @@ class Learner:
             "train_time": self.train_time,
             "torch_rng": torch.get_rng_state(),
             "replay_rng": _rng_state(self.q_replay.rng),
+            "late_switch": self.late_switch.state_dict(),
         }
         if self.graph_buffer is not None:
             out["graph_buffer"] = self.graph_buffer.state_dict()
@@ -183,6 +189,8 @@ class Learner:
             self.graph_buffer.load_state_dict(s["graph_buffer"])
         if "q_buffer" in s:
             self.q_replay.load_state_dict(s["q_buffer"])
+        if "late_switch" in s:  # checkpoints from before the switch have none
+            self.late_switch.load_state_dict(s["late_switch"])
 
 
 def learner_device(name: str) -> torch.device:

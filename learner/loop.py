@@ -93,6 +93,8 @@ class LearnerLoop:
         if lr.recent_returns:
             rec["train_return_mean"] = float(np.mean(lr.recent_returns))
         rec["rejected"] = sum(self.ingest.rejected.values())  # same keys in every mode
+        if lr.late_switch.start is not None:
+            rec["late_start"] = lr.late_switch.start
         return rec
 
     def record(self, extra: dict | None = None, base: dict | None = None) -> dict:
@@ -161,6 +163,11 @@ class LearnerLoop:
         return self._finish_eval(future.result(), at)
 
     def _finish_eval(self, res: dict, at: dict) -> dict:
+        if self.learner.late_switch.observe(at["env_steps"], res["test_return_mean"]):
+            at = {**at, "late_start": self.learner.late_switch.start}
+            self.latest_weights = self._encode_weights()  # actors learn of it at once
+            if self.publish is not None:
+                self.publish(self.latest_weights)
         self.last_eval = self.record(res, base=at)
         if self.metrics is not None:
             self.metrics.test_return.set(res["test_return_mean"])
@@ -219,5 +226,6 @@ class LearnerLoop:
                 learner_step=lr.updates,
                 env_steps=lr.env_steps,
                 tensors=tensors,
+                late_start=-1 if lr.late_switch.start is None else lr.late_switch.start,
             )
         )

@@ -1,6 +1,6 @@
 """msgpack encoding of the messages: ``encode(msg) -> bytes``, ``decode(bytes) -> msg``.
 
-Wire format (schema 1): one msgpack map with sorted str keys: ``schema``, ``kind``, ``run``,
+Wire format (schema 2): one msgpack map with sorted str keys: ``schema``, ``kind``, ``run``,
 ``sender`` and the fields of the kind (``protocol.messages``). An array is a map
 ``{"data": bin, "dtype": name, "shape": [int, ...]}`` with ``name`` in ``DTYPES`` and data in
 little-endian C order; bool arrays are bit-packed (``np.packbits`` of the flat array, big bit

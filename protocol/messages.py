@@ -1,4 +1,4 @@
-"""The messages of the wire protocol (schema 1), as plain dataclasses.
+"""The messages of the wire protocol (schema 2), as plain dataclasses.
 
 Every message carries ``schema`` (protocol version), ``kind`` (a class constant), ``run``
 (the run id) and ``sender`` (``"actor/3"``, ``"learner"``). Fields are keyword-only.
@@ -22,7 +22,7 @@ import numpy as np
 
 from protocol.schema import ARRAY_NAMES, EPISODE_FIELDS, describe, python_type
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: Weights.late_start
 
 # dtype names allowed on the wire (data always little-endian)
 DTYPES = ("bool", "uint8", "int8", "int16", "int32", "int64", "float16", "float32", "float64")
@@ -97,7 +97,9 @@ Episode = dataclasses.make_dataclass(
 @dataclass(kw_only=True, eq=False)
 class Weights(Message):
     """A published set of network weights. ``hash`` = ``weights_hash(tensors)``;
-    ``env_steps`` is the learner's global count (actors anneal epsilon by it)."""
+    ``env_steps`` is the learner's global count (actors anneal epsilon by it);
+    ``late_start``: the env step at which ``algo.late_switch_return`` started the late
+    phase, -1 while it has not (or without the switch); actors move their schedules by it."""
 
     KIND: ClassVar[str] = "weights"
 
@@ -106,6 +108,7 @@ class Weights(Message):
     env_steps: int = _f("int")
     hash: str = _f("str")
     tensors: dict[str, np.ndarray] = _f("arrays")
+    late_start: int = _f("int", default=-1)
 
 
 @dataclass(kw_only=True, eq=False)
@@ -197,6 +200,7 @@ def make_weights(
     learner_step: int,
     env_steps: int,
     tensors: Mapping[str, Any],
+    late_start: int = -1,
 ) -> Weights:
     """Weights with the hash filled in. ``tensors``: name -> array-like (CPU torch tensors
     work: they convert through ``np.asarray``; call ``.detach()`` first)."""
@@ -209,4 +213,5 @@ def make_weights(
         env_steps=int(env_steps),
         hash=weights_hash(arrays),
         tensors=arrays,
+        late_start=int(late_start),
     )

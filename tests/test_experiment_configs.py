@@ -19,6 +19,12 @@ def test_the_experiments_folder_is_found():
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.name)
 def test_an_experiment_config_loads_and_sets_what_it_says(path):
     cfg = C.load_config(str(path), [])
+    if path.name == "codes-rules-switch.yaml":  # codes-rules.yaml, its late phase tied
+        rules = C.load_config(str(path.with_name("codes-rules.yaml")), [])
+        assert (cfg.algo.late_switch_return, cfg.algo.late_switch_evals) == (20.0, 10)
+        same = {"late_switch_return": None, "late_switch_evals": 10}
+        assert {**cfg.to_dict()["algo"], **same} == rules.to_dict()["algo"]
+        assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "codes-rules.yaml":
         assert (cfg.env.catch_neighbourhood, cfg.env.mask_occupied) == (4, False)
         assert cfg.algo.explore_bias_std == 3.0

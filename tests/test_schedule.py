@@ -14,3 +14,39 @@ def test_linear_holds_then_ramps_then_holds():
     assert f(1_000_000) == f(5_000_000) == 1.0
     g = linear(1.0, 0.05, 0)  # no anneal window: the finish from the start
     assert g(0) == g(10) == 0.05
+
+
+def test_late_switch_waits_for_the_floor_and_a_full_window_above_the_threshold():
+    import math
+
+    from ddfg.schedule import LateSwitch
+
+    sw = LateSwitch(20.0, 3, floor=700)
+    assert sw.shift == math.inf  # the late phase has not begun: the schedules wait
+    assert not sw.observe(100, 30.0)  # the window is not full yet
+    # above the threshold before the floor: counted in the window, no switch
+    assert not any(sw.observe(s, 30.0) for s in (200, 300, 400))
+    assert sw.start is None
+    # the first evaluation past the floor: the window (30, 30, 0) averages exactly 20
+    assert sw.observe(800, 0.0)
+    assert sw.start == 800 and sw.shift == 100.0
+    assert not sw.observe(900, 50.0) and sw.start == 800  # it fires once
+    late = LateSwitch(20.0, 2, floor=700)
+    for s, r in [(700, 5.0), (800, 19.0), (900, 20.0), (1000, 16.0), (1100, 30.0)]:
+        late.observe(s, r)
+    assert late.start == 1100 and late.shift == 400.0  # (16 + 30) / 2 >= 20 first there
+    back = LateSwitch(20.0, 2, floor=700)
+    back.load_state_dict(late.state_dict())
+    assert (back.start, back.recent, back.shift) == (1100, late.recent, 400.0)
+    off = LateSwitch(None, 3, floor=700)
+    assert not off.observe(800, 1e9) and off.shift == 0.0 and off.start is None
+
+
+def test_shift_for_is_what_the_actors_apply():
+    import math
+
+    from ddfg.schedule import shift_for
+
+    assert shift_for(False, 900, 700) == 0.0  # no switch: fixed schedules
+    assert shift_for(True, None, 700) == shift_for(True, -1, 700) == math.inf
+    assert shift_for(True, 900, 700) == 200.0

@@ -169,6 +169,8 @@ class Algorithm:
     device = torch.device("cpu")
     # whether its policy's ``decide`` takes ``action_bias`` (``algo.explore_bias_std``)
     supports_action_bias: bool = False
+    # env steps the late phase's schedules move by (``LateSwitch.shift``; the learner sets it)
+    late_shift: float = 0.0
 
     def __init__(self, cfg, spec):
         self.cfg, self.spec = cfg, spec

@@ -519,7 +519,9 @@ class DDFG(Algorithm):
 
     def set_env_steps(self, env_steps: int) -> None:
         a = self.cfg.algo
-        late = a.td_over_late_weight is not None and env_steps >= a.td_over_late_start
+        # late_shift: algo.late_switch_return moves the late phase (inf until it fires)
+        late_steps = env_steps - self.late_shift
+        late = a.td_over_late_weight is not None and late_steps >= a.td_over_late_start
         self.td_over_weight = a.td_over_late_weight if late else self._td_over_schedule(env_steps)
 
     def graph_active(self, env_steps: int) -> bool:

@@ -126,3 +126,30 @@ def test_an_annealed_bias_leans_until_its_schedule_ends_then_acts_as_without_it(
         assert torch.equal(ref.prev, late.prev)
     with pytest.raises(C.ConfigError, match="explore_bias_anneal_steps"):
         C.load_config(None, ["algo.explore_bias_anneal_steps=-1"])
+
+
+LATE_BIAS = ["algo.explore_bias_std=2", "algo.explore_bias_anneal_start=1000"] + [
+    "algo.explore_bias_anneal_steps=100"
+]
+
+
+def test_the_late_switch_holds_the_bias_until_the_learner_starts_the_late_phase():
+    """With ``algo.late_switch_return`` the actors' bias schedule (full, then annealed from
+    explore_bias_anneal_start) waits for the learner's ``late_start`` and counts from it."""
+    from ddfg.rollout import make_actor
+
+    cfg = C.load_config(None, TINY + LATE_BIAS + ["algo.late_switch_return=10"])
+    policy = build(cfg, env_spec(cfg)).make_policy()
+    w = make_actor(cfg, policy, actor_id=0, incarnation=0)
+    tensors = {k: v.clone() for k, v in policy.state_dict().items()}
+    w.set_weights(tensors, 1, global_env_steps=5000)  # far past 1000: no late_start yet
+    assert w.bias_scale() == 2.0
+    w.set_weights(tensors, 2, global_env_steps=5000, late_start=-1)
+    assert w.bias_scale() == 2.0
+    w.set_weights(tensors, 3, global_env_steps=5050, late_start=5000)  # halfway down
+    assert w.bias_scale() == pytest.approx(1.0)
+    w.set_weights(tensors, 4, global_env_steps=5100, late_start=5000)
+    assert w.bias_scale() == 0.0
+    fixed = make_actor(C.load_config(None, TINY + LATE_BIAS), policy, actor_id=0, incarnation=0)
+    fixed.set_weights(tensors, 1, global_env_steps=1050, late_start=-1)  # no switch: by steps
+    assert fixed.bias_scale() == pytest.approx(1.0)

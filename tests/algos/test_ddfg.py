@@ -458,3 +458,35 @@ def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advanta
     assert has_pair_01(probs_before) == pytest.approx(1 - (5 / 6) ** 3, abs=0.05)
     # (the value advantage on the same batch: 0.52; marginal: 0.67)
     assert has_pair_01(algo.net.graph_probs(h_all, state, alive).detach()) > 0.6
+
+
+@pytest.mark.parametrize("threshold", [-1e9, 1e9])
+def test_the_late_switch_starts_the_late_loss_at_an_evaluation_and_resumes(tmp_path, threshold):
+    """``algo.late_switch_return``: the late TD weight (and the actors' bias stop) begin at
+    the first evaluation past explore_bias_anneal_start whose window clears the threshold
+    (-1e9: the first one; 1e9: never), recorded as ``late_start`` and kept by a resume."""
+    late = ["algo.explore_bias_std=1", "algo.explore_bias_anneal_start=1000"]
+    late += ["algo.explore_bias_anneal_steps=1", "algo.td_over_late_weight=3"]
+    late += ["algo.td_over_late_start=1000", f"algo.late_switch_return={threshold}"]
+    late += ["algo.late_switch_evals=1", "eval.every_env_steps=500"]
+    cfg = C.load_config(None, LOCAL_HOPP + late + [f"run.dir={tmp_path}"])
+    train_local(cfg)
+    lines = read_jsonl(tmp_path / "metrics.jsonl")
+    starts = {r["late_start"] for r in lines if "late_start" in r}
+    weights = [(r["env_steps"], r["td_over_weight"]) for r in lines if "td_over_weight" in r]
+    if threshold > 0:  # never: the fixed td_over_late_start (1000) does not apply either
+        assert not starts and all(w != 3.0 for _, w in weights)
+        return
+    evals = [r["env_steps"] for r in lines if "test_return_mean" in r]
+    first = min(s for s in evals if s >= 1000)
+    assert starts == {first}  # the first evaluation past the floor, on every line after it
+    assert any(w == 3.0 for _, w in weights)
+    assert all(w != 3.0 for s, w in weights if s < first)
+    # a resume keeps the step: the late weight holds from the first round on
+    more = C.load_config(
+        None, LOCAL_HOPP + late + [f"run.dir={tmp_path}"] + ["run.total_env_steps=3000"]
+    )
+    train_local(more, resume=True)
+    after = read_jsonl(tmp_path / "metrics.jsonl")[len(lines) :]
+    assert {r["late_start"] for r in after if "late_start" in r} == {first}
+    assert all(r["td_over_weight"] == 3.0 for r in after if "td_over_weight" in r)

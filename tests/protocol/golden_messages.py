@@ -1,4 +1,4 @@
-"""The fixed messages whose schema-1 bytes are stored in ``golden/*.bin``.
+"""The fixed messages whose schema-2 bytes are stored in ``golden/*.bin``.
 
 Built from arange-style arrays only (no RNG), so the messages never drift. Changing one of
 these, or the encoding, changes the bytes: regenerate with ``make_golden.py`` only together
@@ -64,6 +64,7 @@ def golden_messages() -> dict[str, Message]:
             "steps": np.array([3], dtype=np.int64),
             "mask": np.array([True, False, True], dtype=bool),
         },
+        late_start=240_000,
     )
     return {
         "episode": _episode(),

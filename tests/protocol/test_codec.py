@@ -1,4 +1,4 @@
-"""Encoding round trips (hypothesis), determinism and the golden bytes of schema 1."""
+"""Encoding round trips (hypothesis), determinism and the golden bytes of schema 2."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def test_wire_layout_is_documented_form():
     # the map layout other implementations would rely on
     obj = msgpack.unpackb((GOLDEN_DIR / "episode.bin").read_bytes(), raw=False)
     assert list(obj) == sorted(obj)
-    assert obj["schema"] == 1 and obj["kind"] == "episode" and obj["run"] == "golden-run"
+    assert obj["schema"] == 2 and obj["kind"] == "episode" and obj["run"] == "golden-run"
     adj = obj["adjacency"]
     assert set(adj) == {"data", "dtype", "shape"} and adj["dtype"] == "bool"
     assert adj["shape"] == [4, 2, 2] and len(adj["data"]) == 2  # 16 bits, packed

@@ -13,7 +13,7 @@ import pytest
 from protocol import errors
 from protocol.codec import decode, encode
 from protocol.errors import ProtocolError
-from protocol.messages import Episode, Message, Weights, make_weights
+from protocol.messages import SCHEMA_VERSION, Episode, Message, Weights, make_weights
 from protocol.testing import random_episode
 from protocol.validate import SequenceTracker, validate_episode, validate_weights
 from tests.protocol.golden_messages import golden_messages
@@ -120,7 +120,8 @@ def bit_flip(rng):
 
 def wrong_schema(rng):
     obj = _raw(_valid(rng))
-    obj["schema"] = [0, 2, 99, -1, "1", 1.0, None][int(rng.integers(0, 7))]
+    v = SCHEMA_VERSION  # the versions either side of ours, and values of the wrong type
+    obj["schema"] = [0, v - 1, v + 1, 99, -1, str(v), float(v), None][int(rng.integers(0, 8))]
     return _pack(obj), errors.SCHEMA
 
 

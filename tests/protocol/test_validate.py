@@ -10,7 +10,7 @@ import pytest
 
 from protocol import errors
 from protocol.errors import ProtocolError
-from protocol.messages import Control, Episode, make_weights
+from protocol.messages import SCHEMA_VERSION, Control, Episode, make_weights
 from protocol.testing import random_episode
 from protocol.validate import EpisodeSpec, SequenceTracker, validate_episode, validate_weights
 from tests.protocol.helpers import SPEC
@@ -43,7 +43,10 @@ def test_header_checks(ep):
     )
     assert reason(validate_episode, ep, SPEC, "other") == errors.RUN_ID
     validate_episode(dataclasses.replace(ep, run="other"), SPEC, None)  # run check skipped
-    assert reason(validate_episode, dataclasses.replace(ep, schema=2), SPEC, RUN) == errors.SCHEMA
+    assert (
+        reason(validate_episode, dataclasses.replace(ep, schema=SCHEMA_VERSION + 1), SPEC, RUN)
+        == errors.SCHEMA
+    )
     assert reason(validate_episode, dataclasses.replace(ep, seq=-1), SPEC, RUN) == errors.SPEC
     assert reason(validate_episode, dataclasses.replace(ep, seq=1.0), SPEC, RUN) == errors.BAD_TYPE
 
@@ -218,4 +221,9 @@ def test_validate_weights():
     nan = _w(w=np.array([1.0, np.nan], np.float32))
     assert reason(validate_weights, nan) == errors.NON_FINITE
     assert reason(validate_weights, dataclasses.replace(_w(), version=-1)) == errors.SPEC
+    # late_start: -1 (no late phase yet) or an env step
+    validate_weights(dataclasses.replace(_w(), late_start=-1))
+    validate_weights(dataclasses.replace(_w(), late_start=700_000))
+    assert reason(validate_weights, dataclasses.replace(_w(), late_start=-2)) == errors.SPEC
+    assert reason(validate_weights, dataclasses.replace(_w(), late_start=1.5)) == errors.BAD_TYPE
     assert reason(validate_weights, random_episode(SPEC, 1, run=RUN)) == errors.KIND

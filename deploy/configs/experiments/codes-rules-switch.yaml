@@ -1,0 +1,19 @@
+# codes-rules.yaml with its late phase tied to the greedy return instead of a fixed 700k:
+# the bias stops and the pessimistic loss starts at the first evaluation from 700k on at
+# which the last 10 evaluations average >= 20 (docs/fidelity.md §4.12). On seeds 0 and 1
+# that is where codes-rules.yaml switched anyway (716k and 700k in their runs: 14.4 and 26.9
+# at 700k); seed 2 left the plateau only at 674k and was switched at 6.3 (§4.9).
+#   ddfg train --config deploy/configs/experiments/codes-rules-switch.yaml run.seed=K
+env:
+  catch_neighbourhood: 4
+  mask_occupied: false
+algo:
+  explore_bias_std: 3.0
+  explore_bias_anneal_start: 700000  # the earliest the late phase may start
+  explore_bias_anneal_steps: 1
+  td_over_anneal_start: 300000
+  td_over_anneal_steps: 200000
+  td_over_late_weight: 3.0
+  td_over_late_start: 700000         # moves with the bias stop
+  late_switch_return: 20.0           # mean greedy test return of ...
+  late_switch_evals: 10              # ... the last 10 evaluations (20k env steps)

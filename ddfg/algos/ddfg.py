@@ -657,6 +657,8 @@ class DDFG(Algorithm):
             load_optimizer(self.v_opt, state["v_opt"])
         if self.g_opt is not None:
             load_optimizer(self.g_opt, state["g_opt"])
-            # checkpoints before graph_entropy_target: the configured weight
-            self.entropy_coef = float(state.get("entropy_coef", self.cfg.algo.entropy_coef))
+            # an adapted weight (graph_entropy_target) goes on from where it was; a constant
+            # one is the config's (a resume or branch with a new algo.entropy_coef)
+            if self.cfg.algo.graph_entropy_target is not None and "entropy_coef" in state:
+                self.entropy_coef = float(state["entropy_coef"])
         self.last_target_update = int(state["last_target_update"])

@@ -490,3 +490,23 @@ def test_the_late_switch_starts_the_late_loss_at_an_evaluation_and_resumes(tmp_p
     after = read_jsonl(tmp_path / "metrics.jsonl")[len(lines) :]
     assert {r["late_start"] for r in after if "late_start" in r} == {first}
     assert all(r["td_over_weight"] == 3.0 for r in after if "td_over_weight" in r)
+
+
+@pytest.mark.parametrize("target", [None, 1.5])
+def test_a_loaded_checkpoint_keeps_the_configs_entropy_weight_unless_it_adapts(target):
+    """A resume or branch with a new ``algo.entropy_coef`` trains with it; with
+    ``algo.graph_entropy_target`` the adapted weight goes on from the checkpoint's."""
+    keys = TINY_HOPP + ["algo.graph_policy=learned", "algo.n_factors=3"]
+    keys += [] if target is None else [f"algo.graph_entropy_target={target}"]
+    cfg = C.load_config(None, keys)
+    torch.manual_seed(0)
+    old, batch = tiny_batch(cfg, store_logp=True)
+    old.graph_update(batch)
+    old.entropy_coef = 0.0123  # where the checkpoint had got to
+    state = old.state_dict()
+    new_cfg = C.load_config(None, keys + ["algo.entropy_coef=0.001"])
+    from ddfg.algos import build
+
+    new = build(new_cfg, old.spec)
+    new.load_state_dict(state)
+    assert new.entropy_coef == (0.001 if target is None else 0.0123)

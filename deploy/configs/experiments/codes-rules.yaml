@@ -4,7 +4,7 @@
 # capture needs agents that keep catching; per-step epsilon almost never does that.
 # Without the late pessimism (ebT3off-4-s0/1): 20.4 and 27.0 at 1M, the paper's 32.7 ± 11.6,
 # and seed 0 run on falls back into reckless catching after 1.1M. With it (p700-4-s0/1,
-# branched at 700k): 48.3 (at 1.77M) and 53.9 (at 2M), the paper's 44.7 (docs/fidelity.md
+# branched at 700k): 54.0 and 53.9 at 2M, the paper's 44.7 (docs/fidelity.md
 # §4.8); two seeds, the ones it was found on. From scratch on seed 2 it leaves the plateau
 # only at 674k, is at 6.4 at 979k and 49.0 at 2M (§4.9): the fixed 700k switch costs it the track.
 #   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K

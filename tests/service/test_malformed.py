@@ -32,6 +32,7 @@ from protocol.errors import (
     SPEC,
     TOO_LARGE,
 )
+from protocol.messages import SCHEMA_VERSION
 from protocol.testing import random_episode
 from protocol.transport import ZenohTransport
 from tests.service.helpers import (
@@ -91,7 +92,7 @@ def hostile(spec: EpisodeSpec, cap: int, replays: list[bytes], rng) -> list[tupl
 
     def wrong_schema():
         obj = raw(ep())
-        obj["schema"] = 2
+        obj["schema"] = SCHEMA_VERSION + 1
         return msgpack.packb(obj, use_bin_type=True)
 
     def missing_field():

@@ -536,3 +536,58 @@ def test_marginal_contributions_against_brute_force(seed):
                 assert float(got[g, j]) >= -1e-9  # an exact greedy never loses by a factor
                 if not adj[g, :, j].any():  # an empty column changes nothing
                     assert float(got[g, j]) == pytest.approx(0.0, abs=1e-9)
+
+
+# -------------------------------------------- whole-graph advantage (graph_advantage=team)
+
+
+def fresh_graphs(adj: torch.Tensor, k: int, seed: int) -> list[torch.Tensor]:
+    """k graphs like ``adj`` (same orders per column), their agents relabelled at random."""
+    g = torch.Generator().manual_seed(seed)
+    N = adj.shape[1]
+    return [adj[:, torch.randperm(N, generator=g)] for _ in range(k)]
+
+
+@pytest.mark.parametrize("seed", SEEDS[:8])
+def test_team_advantages_against_brute_force(seed):
+    from ddfg.algos.ddfg import team_advantages
+
+    heads, h, adj, dmax, _ = random_case(seed)
+    G, N, M = adj.shape
+    A = heads.n_actions
+    f = build_factors(heads, h, adj, max_order=dmax, scaling="mean")
+    alt = [
+        build_factors(heads, h, x, max_order=dmax, scaling="mean")
+        for x in fresh_graphs(adj, 3, seed)
+    ]
+    u = brute_argmax(f, N, A)[0]
+    u_alt = [brute_argmax(x, N, A)[0] for x in alt]
+    got = team_advantages(u, alt, u_alt)
+    assert got.shape == (G,)
+    with torch.no_grad():
+        for g in range(G):
+            q = [[float(x.value_at(c)[g]) for c in u_alt] for x in alt]  # q[scorer][chooser]
+            own = np.mean([float(x.value_at(u)[g]) for x in alt])
+            base = np.mean([np.mean([q[k][j] for k in range(3) if k != j]) for j in range(3)])
+            assert float(got[g]) == pytest.approx(own - base, abs=1e-9)
+
+
+def test_team_advantage_pays_the_graph_whose_choice_the_others_value():
+    """Q_tot is the same for every graph when the sampled factors are empty (identity
+    factors only): every exact choice is the same optimum, so every graph scores 0; a
+    stored choice worse than the optimum scores below 0; and K < 2 is refused."""
+    from ddfg.algos.ddfg import team_advantages
+
+    heads, h, adj, dmax, _ = random_case(3)
+    G, N, _ = adj.shape
+    A = heads.n_actions
+    empty = torch.zeros(G, N, 2, dtype=torch.bool)
+    alt = [build_factors(heads, h, empty, max_order=dmax) for _ in range(3)]
+    best = brute_argmax(alt[0], N, A)[0]
+    got = team_advantages(best, alt, [best.clone() for _ in alt])
+    torch.testing.assert_close(got, torch.zeros(G, dtype=got.dtype))
+    worse = best.clone()
+    worse[:, 0] = (worse[:, 0] + 1) % A
+    assert (team_advantages(worse, alt, [best.clone() for _ in alt]) < 0).all()
+    with pytest.raises(ValueError, match="K >= 2"):
+        team_advantages(best, alt[:1], [best])

@@ -104,7 +104,7 @@ class DDFGSettings(MaxPlusSettings):
     graph_baseline: Literal["batch", "order"] = "batch"
     """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
     the factors of the same order (no preference for an order by its heads' scale)."""
-    graph_advantage: Literal["value", "interaction", "marginal"] = "value"
+    graph_advantage: Literal["value", "interaction", "marginal", "team"] = "value"
     """What the graph update rewards a sampled factor for: value (the paper: per-factor GAE
     of Q_j at the greedy joint action minus V_j) | interaction (its table's interaction
     strength, ``Factors.interaction``, standardised over the batch: sets whose agents'
@@ -112,7 +112,14 @@ class DDFGSettings(MaxPlusSettings):
     (what the factor adds to the team's choice, ``marginal_contributions``: Q_tot at the
     greedy joint action minus Q_tot at the one max-plus picks without that factor,
     standardised over the batch; a factor whose agents need no coordination, or that
-    repeats a set another factor already holds, changes little and scores about 0)."""
+    repeats a set another factor already holds, changes little and scores about 0) |
+    team (one advantage for the whole graph, every factor of it alike, ``team_advantages``:
+    how good the graph's greedy joint action is by graph_team_draws fresh graphs' Q_tot,
+    against the choices of those graphs: the graph is paid for the team's choice it leads
+    to, never a factor for its own share)."""
+    graph_team_draws: int = 4
+    """graph_advantage=team: fresh graphs drawn per step (K >= 2) from the graph policy to
+    score joint actions with and to baseline on (K more max-plus runs per step)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -162,6 +169,7 @@ class DDFGSettings(MaxPlusSettings):
         target = self.graph_entropy_target
         self.need(target is None or target >= 0, "graph_entropy_target", "must be null or >= 0")
         self.need(self.graph_entropy_lr > 0, "graph_entropy_lr", "must be > 0")
+        self.need(self.graph_team_draws >= 2, "graph_team_draws", "must be >= 2")
         ok = self.entropy_coef > 0 or target is None
         self.need(ok, "entropy_coef", "must be > 0 with graph_entropy_target")
         self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
@@ -381,6 +389,28 @@ def marginal_contributions(f: Factors, greedy, avail: Tensor) -> Tensor:
     return f.value_at(u).unsqueeze(-1) - whole.value_at(u_loo).reshape(G, M)
 
 
+@torch.no_grad()
+def team_advantages(u: Tensor, alt: list[Factors], u_alt: list[Tensor]) -> Tensor:
+    """The whole graph's advantage for the joint action it leads to: u Long[G, N] (the
+    greedy joint action of each of G stored graphs), alt: K >= 2 Factors of fresh graphs
+    for the same G steps, u_alt: their greedy joint actions (K x Long[G, N]) -> [G].
+
+    A joint action is scored by Q_tot averaged over the fresh graphs that did not choose it
+    (so the graph that picked it never grades it): u by all K, u_alt[k] by the other K - 1.
+    The advantage is u's score minus the mean score of the K alternatives' choices: > 0
+    where this graph's choice beats what graphs drawn from the policy pick, by their own
+    consensus value, and 0 in expectation for a graph drawn from the policy."""
+    K = len(alt)
+    if K < 2 or len(u_alt) != K:
+        raise ValueError(f"team_advantages needs K >= 2 fresh graphs and their choices, got {K}")
+    # score[k, j]: graph k's Q_tot at choice j (j = 0: the stored graph's, j > 0: fresh ones)
+    score = torch.stack([torch.stack([fk.value_at(x) for x in (u, *u_alt)]) for fk in alt])
+    own = score[:, 0].mean(0)
+    fresh = score[:, 1:]  # [K scorer, K chooser, G]
+    others = (fresh.sum(0) - fresh.diagonal(dim1=0, dim2=1).T) / (K - 1)  # [K chooser, G]
+    return own - others.mean(0)
+
+
 def standardised(x: Tensor, mask: Tensor) -> Tensor:
     """x [B, T, M], mask [B, T] -> x centred on its mean and divided by its std over the
     valid steps' factors (0 where the std is 0)."""
@@ -559,6 +589,30 @@ class DDFG(Algorithm):
         q_j, v_j = (x.reshape(B, T1, M)[:, : T1 - 1] for x in (q_j, v_j))
         return h, q_j, v_j
 
+    @torch.no_grad()
+    def _team(self, h: Tensor, f: Factors, heads: FactorHeads, batch: Batch) -> Tensor:
+        """``team_advantages`` of the stored graphs on the acted-on steps (0 elsewhere):
+        h [B*(T+1), N, H], f their factors -> [B*(T+1)]; fresh graphs drawn from the graph
+        policy now (torch's global generator)."""
+        a = self.cfg.algo
+        B, T1, N = batch.obs.shape[:3]
+        rows = torch.zeros(B, T1, dtype=torch.bool, device=h.device)
+        rows[:, : T1 - 1] = batch.mask.bool()
+        rows = rows.reshape(-1).nonzero().squeeze(1)
+        hr, avail = h[rows], batch.avail.reshape(B * T1, N, -1)[rows]
+        state = batch.state.reshape(B * T1, -1)[rows]
+        alive = batch.alive.reshape(B * T1, N)[rows]
+        probs = self.net.graph_probs(hr, state, alive)
+        alt = [
+            self.net.factors(hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws), heads)
+            for _ in range(a.graph_team_draws)
+        ]
+        fr = f.rows(rows)
+        u = self.net.greedy(fr, avail)
+        out = torch.zeros(B * T1, dtype=h.dtype, device=h.device)
+        out[rows] = team_advantages(u, alt, [self.net.greedy(x, avail) for x in alt])
+        return out
+
     def graph_update(self, batch: Batch, q_nets=None) -> dict[str, float]:
         """PPO on the exact set-probability ratio with standardised per-factor GAE.
         ``q_nets``: (rnn, factor heads, V heads) to compute the advantages with; default
@@ -587,6 +641,13 @@ class DDFG(Algorithm):
                 contrib = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
                 contrib[rows] = marginal_contributions(f.rows(rows), self.net.greedy, avail)
                 adv = standardised(contrib.reshape(B, T1, M)[:, :T], mask)
+        elif a.graph_advantage == "team":
+            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
+            with torch.no_grad():
+                h, _, f = self._factors(rnn, heads, batch)
+                M = batch.adjacency.shape[-1]
+                team = self._team(h, f, heads, batch).reshape(B, T1)[:, :T]
+                adv = standardised(team.unsqueeze(-1).expand(B, T, M), mask)
         else:
             h, q_j, v_j = self.factor_values(batch, q_nets)
             with torch.no_grad():

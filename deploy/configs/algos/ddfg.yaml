@@ -26,7 +26,8 @@ algo:
   graph_entropy_target: null # nats: the bonus's weight adapts so the entropy stays near it (null: fixed)
   graph_entropy_lr: 0.05     # ... by exp(lr * (target - entropy)) per graph update
   graph_baseline: batch      # per-factor GAE centred on: batch (mean of all) | order (mean of its order)
-  graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | interaction (its non-additive payoff) | marginal (Q_tot of the greedy choice with it minus without it)
+  graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | interaction (its non-additive payoff) | marginal (Q_tot of the greedy choice with it minus without it) | team (the whole graph: its greedy choice by fresh graphs' Q_tot)
+  graph_team_draws: 4        # team: fresh graphs per step to score with and baseline on (>= 2)
   graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)

@@ -118,8 +118,13 @@ class DDFGSettings(MaxPlusSettings):
     against the choices of those graphs: the graph is paid for the team's choice it leads
     to, never a factor for its own share)."""
     graph_team_draws: int = 4
-    """graph_advantage=team: fresh graphs drawn per step (K >= 2) from the graph policy to
-    score joint actions with and to baseline on (K more max-plus runs per step)."""
+    """graph_advantage=team: fresh graphs drawn per step (K >= 2) to score joint actions
+    with and to baseline on (K more max-plus runs per step)."""
+    graph_team_prior: Literal["policy", "uniform"] = "policy"
+    """graph_advantage=team: where the fresh graphs come from: the graph policy now | the
+    uniform graph (a judge that does not follow the policy: with the policy's own graphs
+    as judges, a set it favours grades the choices that favour it, and the graph
+    collapses onto repeats, docs/fidelity.md §4.14)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -411,6 +416,15 @@ def team_advantages(u: Tensor, alt: list[Factors], u_alt: list[Tensor]) -> Tenso
     return own - others.mean(0)
 
 
+def acted_steps(batch: Batch) -> Tensor:
+    """Bool[B * (T+1)]: the steps an action was taken at (t < T within the episode), as
+    rows of the flattened [B, T+1] steps that factors and hidden states are built on."""
+    B, T1 = batch.obs.shape[:2]
+    acted = torch.zeros(B, T1, dtype=torch.bool, device=batch.mask.device)
+    acted[:, : T1 - 1] = batch.mask.bool()
+    return acted.reshape(-1)
+
+
 def standardised(x: Tensor, mask: Tensor) -> Tensor:
     """x [B, T, M], mask [B, T] -> x centred on its mean and divided by its std over the
     valid steps' factors (0 where the std is 0)."""
@@ -581,9 +595,8 @@ class DDFG(Algorithm):
         M = batch.adjacency.shape[-1]
         h, groups, f = self._factors(rnn, heads, batch)
         # max-plus on the acted-on steps only (steps t < T within the episode)
-        acted = torch.zeros(B, T1, dtype=torch.bool, device=batch.mask.device)
-        acted[:, : T1 - 1] = batch.mask.bool()
-        u = greedy_where(self.net.greedy, f, batch.avail.reshape(B * T1, N, -1), acted.reshape(-1))
+        acted = acted_steps(batch)
+        u = greedy_where(self.net.greedy, f, batch.avail.reshape(B * T1, N, -1), acted)
         q_j = f.per_factor_at(u)
         _, v_j = factor_v(vheads, h, groups, M, f.scale)
         q_j, v_j = (x.reshape(B, T1, M)[:, : T1 - 1] for x in (q_j, v_j))
@@ -592,17 +605,18 @@ class DDFG(Algorithm):
     @torch.no_grad()
     def _team(self, h: Tensor, f: Factors, heads: FactorHeads, batch: Batch) -> Tensor:
         """``team_advantages`` of the stored graphs on the acted-on steps (0 elsewhere):
-        h [B*(T+1), N, H], f their factors -> [B*(T+1)]; fresh graphs drawn from the graph
-        policy now (torch's global generator)."""
+        h [B*(T+1), N, H], f their factors -> [B*(T+1)]; fresh graphs drawn from
+        ``graph_team_prior`` (torch's global generator)."""
         a = self.cfg.algo
         B, T1, N = batch.obs.shape[:3]
-        rows = torch.zeros(B, T1, dtype=torch.bool, device=h.device)
-        rows[:, : T1 - 1] = batch.mask.bool()
-        rows = rows.reshape(-1).nonzero().squeeze(1)
+        rows = acted_steps(batch).nonzero().squeeze(1)
         hr, avail = h[rows], batch.avail.reshape(B * T1, N, -1)[rows]
         state = batch.state.reshape(B * T1, -1)[rows]
         alive = batch.alive.reshape(B * T1, N)[rows]
-        probs = self.net.graph_probs(hr, state, alive)
+        if a.graph_team_prior == "uniform":
+            probs = uniform_probs(alive, self.net.n_factors)
+        else:
+            probs = self.net.graph_probs(hr, state, alive)
         alt = [
             self.net.factors(hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws), heads)
             for _ in range(a.graph_team_draws)
@@ -634,9 +648,7 @@ class DDFG(Algorithm):
             with torch.no_grad():
                 h, _, f = self._factors(rnn, heads, batch)
                 M = batch.adjacency.shape[-1]
-                rows = torch.zeros(B, T1, dtype=torch.bool, device=mask.device)
-                rows[:, :T] = batch.mask.bool()  # the acted-on steps only
-                rows = rows.reshape(-1).nonzero().squeeze(1)
+                rows = acted_steps(batch).nonzero().squeeze(1)
                 avail = batch.avail.reshape(B * T1, N, -1)[rows]
                 contrib = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
                 contrib[rows] = marginal_contributions(f.rows(rows), self.net.greedy, avail)

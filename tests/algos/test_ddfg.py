@@ -391,7 +391,7 @@ def test_graph_entropy_target_moves_the_bonus_weight_and_is_checkpointed():
     assert coefs["low"] < 0.01
 
 
-@pytest.mark.parametrize("advantage", ["interaction", "marginal", "team"])
+@pytest.mark.parametrize("advantage", ["interaction", "marginal", "team", "team_uniform"])
 def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advantage):
     """With ``algo.graph_advantage=interaction`` (or ``marginal``, ``team``) the graph update
     raises the probability of the agents whose factor table is not additive (whose factor
@@ -402,7 +402,12 @@ def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advanta
         None,
         TINY_HOPP
         + ["algo.graph_policy=learned", "algo.lr_graph=0.01", "algo.graph_draws=distinct"]
-        + ["algo.max_order=2", f"algo.graph_advantage={advantage}", "algo.n_factors=3"],
+        + ["algo.max_order=2", "algo.n_factors=3"]
+        + (
+            ["algo.graph_advantage=team", "algo.graph_team_prior=uniform"]
+            if advantage == "team_uniform"
+            else [f"algo.graph_advantage={advantage}"]
+        ),
     )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
@@ -458,10 +463,11 @@ def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advanta
     # marginal scores a repeat of the pair ~0 (the first copy already moves the choice),
     # so the update makes one factor of the pair likely rather than every factor
     assert has_pair_01(probs_before) == pytest.approx(1 - (5 / 6) ** 3, abs=0.05)
-    # (the value advantage on the same batch: 0.52; marginal: 0.67; team: 0.53)
+    # (the value advantage on the same batch: 0.52; marginal: 0.67; team: 0.53 and 0.48)
     got = has_pair_01(algo.net.graph_probs(h_all, state, alive).detach())
-    # team pays every factor of a graph with the pair alike, so it moves the pair up less
-    assert got > (0.6 if advantage == "marginal" else 0.5)
+    # team pays every factor of a graph with the pair alike, so it moves the pair up less;
+    # uniform judges hold the pair in fewer graphs than the policy's own, so less again
+    assert got > {"marginal": 0.6, "team": 0.5, "team_uniform": 0.45}[advantage]
 
 
 @pytest.mark.parametrize("threshold", [-1e9, 1e9])

@@ -28,6 +28,7 @@ algo:
   graph_baseline: batch      # per-factor GAE centred on: batch (mean of all) | order (mean of its order)
   graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | interaction (its non-additive payoff) | marginal (Q_tot of the greedy choice with it minus without it) | team (the whole graph: its greedy choice by fresh graphs' Q_tot)
   graph_team_draws: 4        # team: fresh graphs per step to score with and baseline on (>= 2)
+  graph_team_prior: policy   # team: the fresh graphs come from the graph policy | uniform (a fixed judge)
   graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)

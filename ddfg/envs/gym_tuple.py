@@ -20,12 +20,19 @@ The global state is the concatenated observations (these envs have no ``state()`
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
 from gymnasium import spaces
 
 from ddfg.envs.pettingzoo_adapter import BatchParallelEnv, EnvAdapterError
+
+
+# rware numbers its agents and shelves with class-level counters that reset() zeroes and
+# then counts up: two resets at once in one process (the training envs and the background
+# evaluation's, in local mode) interleave the counts and hand out ids past the agent count.
+_RESET_LOCK = threading.Lock()
 
 
 def is_tuple_env(env) -> bool:
@@ -92,7 +99,8 @@ class TupleParallelEnv:
         return out
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
+        with _RESET_LOCK:  # one reset at a time per process (see _RESET_LOCK)
+            obs, info = self.env.reset(seed=seed, options=options)
         self._t = 0
         self.agents = list(self.possible_agents)
         return dict(zip(self.agents, obs)), self._infos(info)

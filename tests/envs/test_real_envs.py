@@ -116,6 +116,43 @@ def test_gym_tuple_env_through_the_pettingzoo_factory():
     assert trunc.all() and not term.any()
 
 
+def test_rware_resets_in_two_threads_keep_their_agent_ids(monkeypatch):
+    """rware numbers agents with a class-level counter that reset() zeroes: the training
+    envs and the background evaluation's reset in two threads of one process (local mode).
+    A pause inside each agent's construction makes the two resets interleave wherever they
+    can; the adapter's reset lock keeps every env's agents numbered 1..N."""
+    needs("rware")
+    import threading
+    import time
+
+    from rware import warehouse
+
+    init = warehouse.Agent.__init__
+
+    def slow_init(self, *args, **kwargs):
+        time.sleep(0.002)  # a thread switch here, between two counter steps
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(warehouse.Agent, "__init__", slow_init)
+    cfg = load_config(None, ["env.name=rware", "env.max_steps=4"]).env
+    envs = [make_batch_env(cfg, 1, seed) for seed in (0, 1)]
+    errors = []
+
+    def resets(env):
+        try:
+            for _ in range(20):
+                env.reset()
+        except Exception as e:  # an id past the agent count: IndexError inside rware
+            errors.append(e)
+
+    threads = [threading.Thread(target=resets, args=(env,)) for env in envs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert not errors, errors[0]
+
+
 TRAIN = [
     "run.mode=local",
     "run.progress=false",

@@ -28,7 +28,6 @@ from gymnasium import spaces
 
 from ddfg.envs.pettingzoo_adapter import BatchParallelEnv, EnvAdapterError
 
-
 # rware numbers its agents and shelves with class-level counters that reset() zeroes and
 # then counts up: two resets at once in one process (the training envs and the background
 # evaluation's, in local mode) interleave the counts and hand out ids past the agent count.

@@ -603,28 +603,34 @@ class DDFG(Algorithm):
         return h, q_j, v_j
 
     @torch.no_grad()
-    def _team(self, h: Tensor, f: Factors, heads: FactorHeads, batch: Batch) -> Tensor:
-        """``team_advantages`` of the stored graphs on the acted-on steps (0 elsewhere):
-        h [B*(T+1), N, H], f their factors -> [B*(T+1)]; fresh graphs drawn from
+    def _factor_scores(self, h: Tensor, f: Factors, heads: FactorHeads, batch: Batch) -> Tensor:
+        """What ``graph_advantage`` interaction | marginal | team pays each stored factor,
+        before standardising: h [B*(T+1), N, H], f their factors -> [B*(T+1), M] (0 at the
+        steps not acted on, for marginal and team). Team's fresh graphs are drawn from
         ``graph_team_prior`` (torch's global generator)."""
         a = self.cfg.algo
+        if a.graph_advantage == "interaction":
+            return f.interaction()
         B, T1, N = batch.obs.shape[:3]
+        M = batch.adjacency.shape[-1]
         rows = acted_steps(batch).nonzero().squeeze(1)
-        hr, avail = h[rows], batch.avail.reshape(B * T1, N, -1)[rows]
-        state = batch.state.reshape(B * T1, -1)[rows]
-        alive = batch.alive.reshape(B * T1, N)[rows]
+        fr, avail = f.rows(rows), batch.avail.reshape(B * T1, N, -1)[rows]
+        out = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
+        if a.graph_advantage == "marginal":
+            out[rows] = marginal_contributions(fr, self.net.greedy, avail)
+            return out
+        hr = h[rows]
         if a.graph_team_prior == "uniform":
-            probs = uniform_probs(alive, self.net.n_factors)
+            probs = uniform_probs(batch.alive.reshape(B * T1, N)[rows], self.net.n_factors)
         else:
-            probs = self.net.graph_probs(hr, state, alive)
+            state = batch.state.reshape(B * T1, -1)[rows]
+            probs = self.net.graph_probs(hr, state, batch.alive.reshape(B * T1, N)[rows])
         alt = [
             self.net.factors(hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws), heads)
             for _ in range(a.graph_team_draws)
         ]
-        fr = f.rows(rows)
-        u = self.net.greedy(fr, avail)
-        out = torch.zeros(B * T1, dtype=h.dtype, device=h.device)
-        out[rows] = team_advantages(u, alt, [self.net.greedy(x, avail) for x in alt])
+        u_alt = [self.net.greedy(x, avail) for x in alt]
+        out[rows] = team_advantages(self.net.greedy(fr, avail), alt, u_alt).unsqueeze(-1)
         return out
 
     def graph_update(self, batch: Batch, q_nets=None) -> dict[str, float]:
@@ -637,34 +643,17 @@ class DDFG(Algorithm):
         B, T1, N = batch.obs.shape[:3]
         T = T1 - 1
         mask = batch.mask.float()
-        if a.graph_advantage == "interaction":
-            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
-            with torch.no_grad():
-                h, _, f = self._factors(rnn, heads, batch)
-                strength = f.interaction().reshape(B, T1, -1)[:, :T]
-                adv = standardised(strength, mask)
-        elif a.graph_advantage == "marginal":
-            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
-            with torch.no_grad():
-                h, _, f = self._factors(rnn, heads, batch)
-                M = batch.adjacency.shape[-1]
-                rows = acted_steps(batch).nonzero().squeeze(1)
-                avail = batch.avail.reshape(B * T1, N, -1)[rows]
-                contrib = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
-                contrib[rows] = marginal_contributions(f.rows(rows), self.net.greedy, avail)
-                adv = standardised(contrib.reshape(B, T1, M)[:, :T], mask)
-        elif a.graph_advantage == "team":
-            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
-            with torch.no_grad():
-                h, _, f = self._factors(rnn, heads, batch)
-                M = batch.adjacency.shape[-1]
-                team = self._team(h, f, heads, batch).reshape(B, T1)[:, :T]
-                adv = standardised(team.unsqueeze(-1).expand(B, T, M), mask)
-        else:
+        if a.graph_advantage == "value":
             h, q_j, v_j = self.factor_values(batch, q_nets)
             with torch.no_grad():
                 order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
                 adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
+        else:
+            rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
+            with torch.no_grad():
+                h, _, f = self._factors(rnn, heads, batch)
+                scores = self._factor_scores(h, f, heads, batch)
+                adv = standardised(scores.reshape(B, T1, -1)[:, :T], mask)
         with torch.no_grad():
             # the valid steps as rows, once: the epochs never touch padding or step T
             valid = batch.mask.bool()  # [B, T]

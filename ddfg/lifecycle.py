@@ -129,10 +129,47 @@ def descendants(pid: int, table: dict[int, tuple[int, str]] | None = None) -> di
     return out
 
 
-def _reaper_main(parent_pid: int, what: str, every_s: float = 0.5, grace_s: float = 3.0):
+def holders(root: str, table: dict[int, tuple[int, str]] | None = None) -> dict[int, str]:
+    """{pid: start time} of the live processes that name ``root`` in their command line or
+    hold an open file under it (those of other users are not readable: skipped)."""
+    table = _proc_table() if table is None else table
+    root = root.rstrip("/")
+    needle = root.encode()
+    out = {}
+    for p, (_, start) in table.items():
+        try:
+            with open(f"/proc/{p}/cmdline", "rb") as f:
+                if needle in f.read():
+                    out[p] = start
+                    continue
+            fds = os.listdir(f"/proc/{p}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                link = os.readlink(f"/proc/{p}/fd/{fd}")
+            except OSError:
+                continue
+            if link == root or link.startswith(root + "/"):
+                out[p] = start
+                break
+    return out
+
+
+def _reaper_main(
+    parent_pid: int,
+    what: str,
+    every_s: float = 0.5,
+    grace_s: float = 3.0,
+    also_under: str | None = None,
+):
     """Snapshot the descendants of ``parent_pid`` while it lives; once it is gone (this
     process re-parented), SIGTERM them, then SIGKILL what is left after ``grace_s``. A pid
-    is only signalled while its start time is still the one seen (no reused pids)."""
+    is only signalled while its start time is still the one seen (no reused pids).
+    ``also_under``: a directory only the parent's processes use (a local Ray instance's
+    session dir); once the parent is gone, whatever names it or holds a file in it is
+    theirs too, however it was orphaned (a Ray agent whose spawner died before a
+    snapshot saw it)."""
     set_title("reaper", what)
     me = os.getpid()
     seen: dict[int, str] = {}
@@ -148,30 +185,46 @@ def _reaper_main(parent_pid: int, what: str, every_s: float = 0.5, grace_s: floa
         # what the seen processes started since the last snapshot (Ray's raylet spawns
         # workers and agents as its driver dies): theirs too, while their parent lives
         table = _proc_table()
+        if also_under:
+            seen.update((p, t) for p, t in holders(also_under, table).items() if p != me)
         for p in list(seen):
             if p in table and table[p][1] == seen[p]:
                 seen.update((c, t) for c, t in descendants(p, table).items() if c != me)
 
-    for sig, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 0.0)):
-        adopt()
+    def signal_all(sig: int) -> None:
         for p in [p for p in seen if still(p)]:
             try:
                 os.kill(p, sig)
             except ProcessLookupError:
                 pass
+
+    for sig, wait in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 0.0)):
+        adopt()
+        signal_all(sig)
         deadline = time.monotonic() + wait
+        next_adopt = time.monotonic() + every_s
         while time.monotonic() < deadline and any(still(p) for p in seen):
+            if time.monotonic() >= next_adopt:  # born during the grace: signalled too
+                before = set(seen)
+                adopt()
+                if set(seen) - before:
+                    signal_all(sig)
+                next_adopt = time.monotonic() + every_s
             time.sleep(0.1)
 
 
-def start_reaper(what: str):
+def start_reaper(what: str, also_under: str | None = None):
     """A separate process that ends whatever this process started, should this process
-    die without cleaning up (Linux). Returns its Popen; ``kill()`` it after a clean end."""
+    die without cleaning up (Linux); with ``also_under``, also whatever uses that directory
+    then (see ``_reaper_main``). Returns its Popen; ``kill()`` it after a clean end."""
     import subprocess
 
     if not sys.platform.startswith("linux"):
         return None
-    code = f"from ddfg.lifecycle import _reaper_main; _reaper_main({os.getpid()}, {what!r})"
+    code = (
+        "from ddfg.lifecycle import _reaper_main; "
+        f"_reaper_main({os.getpid()}, {what!r}, also_under={also_under!r})"
+    )
     return subprocess.Popen(
         [sys.executable, "-c", code],
         stdin=subprocess.DEVNULL,

@@ -164,6 +164,17 @@ def _started_local_instance() -> bool:
         return False
 
 
+def _local_session_dir() -> str | None:
+    """The session dir of the Ray instance this process started (its sockets and logs;
+    unique to that instance), or None."""
+    try:
+        import ray
+
+        return ray._private.worker._global_node.get_session_dir_path()  # private, as above
+    except Exception:
+        return None
+
+
 def init_ray(cfg: C.Config, address: str | None) -> None:
     """Connect to ``address`` (or the recorded cluster) or start a small local instance."""
     ray = _import_ray()
@@ -414,8 +425,12 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
             init_ray(cfg, address)
             if _started_local_instance():
                 # our local Ray's processes must not outlive a SIGKILLed driver (its agents
-                # would for about a minute): a reaper outside our session ends them
-                reaper = start_reaper(f"ray-local run={cfg.run.id}")
+                # would for about a minute): a reaper outside our session ends them, and
+                # what holds files in the instance's session dir (an agent spawned as
+                # raylet died, orphaned before any snapshot saw it)
+                reaper = start_reaper(
+                    f"ray-local run={cfg.run.id}", also_under=_local_session_dir()
+                )
         for s in old:  # after ray.init, which sets a SIGTERM handler of its own
             signal.signal(s, on_signal)
         node_ip = ray.util.get_node_ip_address()

@@ -75,3 +75,64 @@ def test_the_reaper_ends_a_grandchild_born_after_its_last_snapshot(tmp_path):
         for p in (child, grand, reaper):
             if p is not None and alive(p):
                 os.kill(p, 9)
+
+
+# The child, for the session-dir sweep: once its parent is gone and the reaper's SIGTERM
+# has come (it survives that one), it double-forks an orphan that holds a file under the
+# directory argv[3] and writes its pid to argv[2] once re-parented: no process the reaper
+# ever saw is its ancestor any more (a Ray agent spawned as raylet dies).
+ORPHANING_CHILD = """
+import os, signal, sys, time
+termed = []
+signal.signal(signal.SIGTERM, lambda *a: termed.append(1))
+parent = int(sys.argv[1])
+while os.getppid() == parent or not termed:
+    time.sleep(0.01)
+mid = os.fork()
+if mid == 0:
+    if os.fork() == 0:
+        held = open(os.path.join(sys.argv[3], "session.log"), "w")
+        while os.getppid() == mid:
+            time.sleep(0.01)
+        open(sys.argv[2] + ".tmp", "w").write(str(os.getpid()))
+        os.rename(sys.argv[2] + ".tmp", sys.argv[2])
+        time.sleep(120)
+    os._exit(0)
+os.waitpid(mid, 0)
+time.sleep(120)
+"""
+
+# The parent as above, its reaper also watching the directory argv[3].
+SWEEPING_PARENT = PARENT.replace(
+    'grace_s=1.0)"', 'grace_s=1.5, also_under={sys.argv[3]!r})"'
+).replace("str(os.getpid()), sys.argv[2]]", "str(os.getpid()), sys.argv[2], sys.argv[3]]")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the reaper is Linux-only")
+def test_the_reaper_ends_an_orphan_holding_a_file_in_the_dir_it_watches(tmp_path):
+    """An orphan no snapshot saw as a descendant is still ended when it holds a file in
+    the directory the reaper was given (a local Ray instance's session dir)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    pidfile, session = tmp_path / "orphan.pid", tmp_path / "session"
+    session.mkdir()
+    assert "also_under=" in SWEEPING_PARENT and "sys.argv[3]]" in SWEEPING_PARENT
+    out = subprocess.run(
+        [sys.executable, "-c", SWEEPING_PARENT, ORPHANING_CHILD, str(pidfile), str(session)],
+        capture_output=True, text=True, timeout=60, env=env,
+    )  # fmt: skip
+    reaper, child = (int(x) for x in out.stdout.split())
+    orphan = None
+    try:
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and orphan is None:
+            orphan = int(pidfile.read_text()) if pidfile.exists() else None
+            time.sleep(0.02)
+        assert orphan is not None, "the child never started its orphan"
+        while time.monotonic() < deadline and (alive(child) or alive(orphan)):
+            time.sleep(0.1)
+        assert not alive(child), "the reaper left the child it saw"
+        assert not alive(orphan), "the reaper left the orphan holding a file in its dir"
+    finally:
+        for p in (child, orphan, reaper):
+            if p is not None and alive(p):
+                os.kill(p, 9)

@@ -3,7 +3,7 @@ run:
   dir: /work/main/runs/ltu6-s2
   id: ddfg-hopp-s2-20261221-110952
   seed: 2
-  total_env_steps: 400000
+  total_env_steps: 1000000
   num_actors: 2
   envs_per_actor: 16
   torch_threads: 1
@@ -100,7 +100,7 @@ eval:
   graph: sample
   background: true
 transport:
-  listen: tcp/127.0.0.1:7552
+  listen: tcp/127.0.0.1:7551
   connect: null
   user: null
   password: null
@@ -108,7 +108,7 @@ transport:
   tls: {}
   connect_deadline_s: 60.0
 metrics:
-  port: 9152
+  port: 9151
 checkpoint:
   every_s: 300.0
   keep_q_buffer: true

@@ -202,14 +202,12 @@ def _reaper_main(
         adopt()
         signal_all(sig)
         deadline = time.monotonic() + wait
-        next_adopt = time.monotonic() + every_s
+        next_sweep = time.monotonic() + every_s
         while time.monotonic() < deadline and any(still(p) for p in seen):
-            if time.monotonic() >= next_adopt:  # born during the grace: signalled too
-                before = set(seen)
+            if time.monotonic() >= next_sweep:  # born during the grace: signalled too
                 adopt()
-                if set(seen) - before:
-                    signal_all(sig)
-                next_adopt = time.monotonic() + every_s
+                signal_all(sig)  # again to the others: harmless
+                next_sweep = time.monotonic() + every_s
             time.sleep(0.1)
 
 

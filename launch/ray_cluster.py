@@ -153,24 +153,16 @@ def _recorded_cluster() -> str | None:
         return None
 
 
-def _started_local_instance() -> bool:
-    """Whether ray.init started a Ray instance in this process (head node of our own)."""
+def _local_instance_dir() -> str | None:
+    """The session dir (sockets, logs; unique to the instance) of the Ray instance that
+    ray.init started in this process, or None when it connected to one."""
     try:
         import ray
 
         node = ray._private.worker._global_node  # (no public API says who started it)
-        return node is not None and bool(node.all_processes)  # empty when connected
-    except Exception:
-        return False
-
-
-def _local_session_dir() -> str | None:
-    """The session dir of the Ray instance this process started (its sockets and logs;
-    unique to that instance), or None."""
-    try:
-        import ray
-
-        return ray._private.worker._global_node.get_session_dir_path()  # private, as above
+        if node is None or not node.all_processes:  # empty when connected
+            return None
+        return node.get_session_dir_path()
     except Exception:
         return None
 
@@ -423,14 +415,13 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     try:
         if owned:
             init_ray(cfg, address)
-            if _started_local_instance():
+            session = _local_instance_dir()
+            if session is not None:
                 # our local Ray's processes must not outlive a SIGKILLed driver (its agents
                 # would for about a minute): a reaper outside our session ends them, and
                 # what holds files in the instance's session dir (an agent spawned as
                 # raylet died, orphaned before any snapshot saw it)
-                reaper = start_reaper(
-                    f"ray-local run={cfg.run.id}", also_under=_local_session_dir()
-                )
+                reaper = start_reaper(f"ray-local run={cfg.run.id}", also_under=session)
         for s in old:  # after ray.init, which sets a SIGTERM handler of its own
             signal.signal(s, on_signal)
         node_ip = ray.util.get_node_ip_address()

@@ -51,30 +51,39 @@ def alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the reaper is Linux-only")
-def test_the_reaper_ends_a_grandchild_born_after_its_last_snapshot(tmp_path):
+def reap(parent: str, child: str, pidfile: Path, *extra: str) -> tuple[bool, bool | None]:
+    """Run ``parent`` (it starts a reaper and ``child`` and dies), wait up to 15 s for the
+    pid the child's late process writes to ``pidfile`` and for both to end; returns
+    (child alive, late process alive or None if it never started). Kills what is left."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    pidfile = tmp_path / "grandchild.pid"
     out = subprocess.run(
-        [sys.executable, "-c", PARENT, CHILD, str(pidfile)],
+        [sys.executable, "-c", parent, child, str(pidfile), *extra],
         capture_output=True, text=True, timeout=60, env=env,
     )  # fmt: skip
-    reaper, child = (int(x) for x in out.stdout.split())
-    grand = None
+    reaper, kid = (int(x) for x in out.stdout.split())
+    late = None
     try:
         deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and grand is None:
-            grand = int(pidfile.read_text()) if pidfile.exists() else None
-            time.sleep(0.05)
-        assert grand is not None, "the child never started its grandchild"
-        while time.monotonic() < deadline and (alive(child) or alive(grand)):
+        while time.monotonic() < deadline and late is None:
+            late = int(pidfile.read_text()) if pidfile.exists() else None
+            time.sleep(0.02)
+        if late is None:
+            return alive(kid), None
+        while time.monotonic() < deadline and (alive(kid) or alive(late)):
             time.sleep(0.1)
-        assert not alive(child), "the reaper left the child it saw"
-        assert not alive(grand), "the reaper left the grandchild born after its snapshot"
+        return alive(kid), alive(late)
     finally:
-        for p in (child, grand, reaper):
+        for p in (kid, late, reaper):
             if p is not None and alive(p):
                 os.kill(p, 9)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the reaper is Linux-only")
+def test_the_reaper_ends_a_grandchild_born_after_its_last_snapshot(tmp_path):
+    child, grand = reap(PARENT, CHILD, tmp_path / "grandchild.pid")
+    assert grand is not None, "the child never started its grandchild"
+    assert not child, "the reaper left the child it saw"
+    assert not grand, "the reaper left the grandchild born after its snapshot"
 
 
 # The child, for the session-dir sweep: once its parent is gone and the reaper's SIGTERM
@@ -112,27 +121,10 @@ SWEEPING_PARENT = PARENT.replace(
 def test_the_reaper_ends_an_orphan_holding_a_file_in_the_dir_it_watches(tmp_path):
     """An orphan no snapshot saw as a descendant is still ended when it holds a file in
     the directory the reaper was given (a local Ray instance's session dir)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    pidfile, session = tmp_path / "orphan.pid", tmp_path / "session"
+    session = tmp_path / "session"
     session.mkdir()
     assert "also_under=" in SWEEPING_PARENT and "sys.argv[3]]" in SWEEPING_PARENT
-    out = subprocess.run(
-        [sys.executable, "-c", SWEEPING_PARENT, ORPHANING_CHILD, str(pidfile), str(session)],
-        capture_output=True, text=True, timeout=60, env=env,
-    )  # fmt: skip
-    reaper, child = (int(x) for x in out.stdout.split())
-    orphan = None
-    try:
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and orphan is None:
-            orphan = int(pidfile.read_text()) if pidfile.exists() else None
-            time.sleep(0.02)
-        assert orphan is not None, "the child never started its orphan"
-        while time.monotonic() < deadline and (alive(child) or alive(orphan)):
-            time.sleep(0.1)
-        assert not alive(child), "the reaper left the child it saw"
-        assert not alive(orphan), "the reaper left the orphan holding a file in its dir"
-    finally:
-        for p in (child, orphan, reaper):
-            if p is not None and alive(p):
-                os.kill(p, 9)
+    child, orphan = reap(SWEEPING_PARENT, ORPHANING_CHILD, tmp_path / "orphan.pid", str(session))
+    assert orphan is not None, "the child never started its orphan"
+    assert not child, "the reaper left the child it saw"
+    assert not orphan, "the reaper left the orphan holding a file in its dir"

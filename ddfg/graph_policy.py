@@ -546,6 +546,11 @@ class GraphPolicy(nn.Module):
 
     ``init_gain``: the output layer's default init times this (0: exactly uniform at first).
 
+    ``agent_features`` F > 0: each agent's F env features (``EnvSpec.agent_state_features``,
+    e.g. HO-PP's one-hot position) join its hidden state in that layer, z_i = relu([h_i,
+    x_i] W1 + b1): the agent's own features, where the state alone says nothing of which
+    agent is which.
+
     Hidden states are the Q network's GRU states; the graph policy never trains the RNN
     (``hidden`` is detached inside ``forward``).
     """
@@ -561,6 +566,7 @@ class GraphPolicy(nn.Module):
         embed_dim: int = 32,
         kind: str = "learned",
         init_gain: float = 0.0,
+        agent_features: int = 0,
     ) -> None:
         super().__init__()
         if kind not in GRAPH_POLICY_KINDS:
@@ -573,11 +579,12 @@ class GraphPolicy(nn.Module):
         self.cond_dim = cond_dim
         self.embed_dim = embed_dim
         self.kind = kind
+        self.agent_features = agent_features
         if kind == "learned":
             self.hyper_w1 = nn.Sequential(
                 nn.Linear(cond_dim, hyper_hidden),
                 nn.ReLU(),
-                nn.Linear(hyper_hidden, hidden_dim * embed_dim),
+                nn.Linear(hyper_hidden, (hidden_dim + agent_features) * embed_dim),
             )
             self.hyper_b1 = nn.Sequential(
                 nn.Linear(cond_dim, hyper_hidden), nn.ReLU(), nn.Linear(hyper_hidden, embed_dim)
@@ -590,8 +597,15 @@ class GraphPolicy(nn.Module):
                 self.action.weight.mul_(init_gain)
                 self.action.bias.mul_(init_gain)
 
-    def forward(self, hidden: Tensor, cond: Tensor, alive: Tensor | None = None) -> Tensor:
-        """hidden: Tensor[B, N, H]; cond: Tensor[B, C]; alive: BoolTensor[B, N] or None.
+    def forward(
+        self,
+        hidden: Tensor,
+        cond: Tensor,
+        alive: Tensor | None = None,
+        agent_x: Tensor | None = None,
+    ) -> Tensor:
+        """hidden: Tensor[B, N, H]; cond: Tensor[B, C]; alive: BoolTensor[B, N] or None;
+        agent_x: Tensor[B, N, F] (F = ``agent_features``; required when F > 0).
 
         Returns probs Tensor[B, N, M]: each column sums to 1 over agents, dead agents get
         exactly 0; an env with no alive agent gets a uniform column (avoids NaN).
@@ -601,7 +615,14 @@ class GraphPolicy(nn.Module):
         if self.kind == "random":
             logits = hidden.new_zeros(b, n, self.n_factors)
         else:
-            w1 = self.hyper_w1(cond).view(b, self.hidden_dim, self.embed_dim)
+            if self.agent_features:
+                if agent_x is None or agent_x.shape != (b, n, self.agent_features):
+                    got = None if agent_x is None else tuple(agent_x.shape)
+                    raise ValueError(
+                        f"agent_x must be [{b}, {n}, {self.agent_features}], got {got}"
+                    )
+                hidden = torch.cat([hidden, agent_x.to(hidden.dtype)], dim=-1)
+            w1 = self.hyper_w1(cond).view(b, self.hidden_dim + self.agent_features, self.embed_dim)
             b1 = self.hyper_b1(cond).view(b, 1, self.embed_dim)
             z = torch.relu(torch.bmm(hidden, w1) + b1)  # [B, N, E]
             logits = self.action(z)  # [B, N, M]

@@ -16,6 +16,9 @@ class EnvSpec:
     episode_limit: int
     obs_dtype: str = "uint8"
     state_dtype: str = "uint8"
+    agent_state_features: int = 0
+    """F > 0: the state ends with F features per agent (N x F entries, agent order) that the
+    graph policy reads beside each agent's hidden state (HO-PP's ``state_positions``)."""
 
     @classmethod
     def of(cls, env) -> EnvSpec:
@@ -28,4 +31,5 @@ class EnvSpec:
             episode_limit=int(env.episode_limit),
             obs_dtype=np.dtype(env.obs_dtype).name,
             state_dtype=np.dtype(env.state_dtype).name,
+            agent_state_features=int(getattr(env, "agent_state_features", 0)),
         )

@@ -10,6 +10,14 @@ one (what ``algo.graph_policy=random`` draws), ``topk`` takes each factor's Dmax
 agents. The Q function was trained on the learned graph's draws, so ``uniform`` also asks it
 to act on graphs it saw less of: a learned graph ahead here is necessary, not sufficient,
 for it to beat a uniform graph trained as such. Prints one JSON line per rule.
+
+Two oracle rules read the env's positions (grid envs: ``agent_positions``), which the graph
+policy itself never sees: ``near`` gives each factor a random anchor agent (distinct
+anchors while M <= N) and the Dmax - 1 agents nearest it; ``prey`` gives each living prey
+(``prey_positions``, ``prey_alive``; in index order, up to M) a factor of its Dmax nearest
+agents and fills the other factors as ``near`` does. Distances are Chebyshev, ties broken at
+random. They ask how much a graph that knows who stands where could add on this Q: the
+headroom a learned graph has, if it could see positions (docs/fidelity.md §4.17).
 """
 
 from __future__ import annotations
@@ -29,6 +37,73 @@ from ddfg.rollout import evaluate_policy  # noqa: E402
 from launch.local import EVAL_SEED_OFFSET  # noqa: E402
 from learner import checkpoint as ckpt  # noqa: E402
 
+ORACLE_RULES = ("near", "prey")
+
+
+def _nearest(dist: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """dist [..., N] -> the k indices of the smallest entries [..., k], ties at random."""
+    noisy = dist + rng.uniform(0.0, 0.5, size=dist.shape)  # integer distances: ties only
+    return np.argsort(noisy, axis=-1, kind="stable")[..., :k]
+
+
+def proximity_graph(
+    rule: str,
+    agent_pos: np.ndarray,
+    n_factors: int,
+    order: int,
+    rng: np.random.Generator,
+    prey_pos: np.ndarray | None = None,
+    prey_alive: np.ndarray | None = None,
+) -> np.ndarray:
+    """An oracle factor graph from positions: agent_pos int [B, N, 2] (prey_pos [B, P, 2],
+    prey_alive bool [B, P] for ``prey``) -> adjacency bool [B, N, M], each factor
+    min(order, N) distinct agents (rules in the module docstring)."""
+    if rule not in ORACLE_RULES:
+        raise ValueError(f"unknown oracle rule {rule!r}; known: {', '.join(ORACLE_RULES)}")
+    B, N, _ = agent_pos.shape
+    k = min(order, N)
+    cheb = np.abs(agent_pos[:, :, None, :] - agent_pos[:, None, :, :]).max(-1)  # [B, N, N]
+    cheb = cheb + np.where(np.eye(N, dtype=bool), np.inf, 0.0)  # an anchor is not its own
+    adj = np.zeros((B, N, n_factors), dtype=bool)
+    for b in range(B):
+        anchors = np.concatenate([rng.permutation(N) for _ in range(-(-n_factors // N))])
+        targets = []
+        if rule == "prey":
+            live = np.flatnonzero(prey_alive[b])[:n_factors]
+            d = np.abs(prey_pos[b, live][:, None, :] - agent_pos[b][None]).max(-1)  # [L, N]
+            targets = list(_nearest(d, k, rng))
+        for j in range(n_factors):
+            if j < len(targets):
+                members = targets[j]
+            else:
+                a = anchors[j]
+                members = [a, *_nearest(cheb[b, a], k - 1, rng)]
+            adj[b, members, j] = True
+    return adj
+
+
+def _with_oracle(policy, env, rule: str, order: int, rng: np.random.Generator):
+    """The policy with its graph replaced by ``proximity_graph`` of the env's state now (the
+    worker asks for actions on the env's current observations)."""
+    M, own = policy.n_factors, policy.sample_graph
+
+    def sample_graph(h, state, alive, *, greedy, generator=None):
+        if h.shape[0] != env.n_envs:  # the worker's one-row probe for the graph's shape
+            return own(h, state, alive, greedy=greedy, generator=generator)
+        adj = proximity_graph(
+            rule,
+            np.asarray(env.agent_positions),
+            M,
+            order,
+            rng,
+            np.asarray(getattr(env, "prey_positions", np.zeros((env.n_envs, 0, 2)))),
+            np.asarray(getattr(env, "prey_alive", np.zeros((env.n_envs, 0), bool))),
+        )
+        return torch.from_numpy(adj), torch.zeros(adj.shape[0], M)
+
+    policy.sample_graph = sample_graph
+    return policy
+
 
 def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Mean and standard error of the per-episode difference a - b (same start states)."""
@@ -43,11 +118,18 @@ def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -
     returns: dict[str, list[float]] = {r: [] for r in rules}
     dist: dict[str, list[float]] = {r: [] for r in rules}
     for rule in rules:
-        _, cfg, algo = ckpt.load_algo(checkpoint, {"eval": {"graph": rule}})
+        oracle = rule in ORACLE_RULES
+        _, cfg, algo = ckpt.load_algo(checkpoint, {"eval": {"graph": "sample" if oracle else rule}})
         for seed in seeds:
             torch.manual_seed(seed)  # the graph draws
             env = make_batch_env(cfg.env, episodes, seed + EVAL_SEED_OFFSET)
-            res = evaluate_policy(env, algo.make_policy(), episodes, seed=seed, per_episode=True)
+            policy = algo.make_policy()
+            if oracle:
+                if not hasattr(env, "agent_positions"):
+                    raise SystemExit(f"rule {rule!r} needs a grid env (agent_positions)")
+                rng = np.random.default_rng(seed)
+                policy = _with_oracle(policy, env, rule, cfg.algo.max_order, rng)
+            res = evaluate_policy(env, policy, episodes, seed=seed, per_episode=True)
             returns[rule] += res["test_returns"]
             if "test_factor_distance" in res:
                 dist[rule].append(res["test_factor_distance"])
@@ -72,7 +154,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("checkpoint")
     p.add_argument("--episodes", type=int, default=100, help="per seed")
     p.add_argument("--seeds", default="0,7", help="env seeds (comma-separated)")
-    p.add_argument("--rules", default="sample,uniform,topk", help="eval.graph rules")
+    p.add_argument(
+        "--rules", default="sample,uniform,topk", help="eval.graph rules, or the oracles near, prey"
+    )
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
     for row in ablate(args.checkpoint, args.episodes, seeds, args.rules.split(",")):

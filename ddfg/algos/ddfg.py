@@ -228,6 +228,7 @@ class DDFGPolicy(RecurrentPolicy):
                 embed_dim=a.graph_embed,
                 kind=self.kind,
                 init_gain=a.graph_init_gain,
+                agent_features=spec.agent_state_features,
             )
 
     def initial_state(self, batch: int) -> Tensor:
@@ -240,8 +241,11 @@ class DDFGPolicy(RecurrentPolicy):
         return h.detach().reshape(h.shape[0], -1)
 
     def graph_probs(self, h: Tensor, state: Tensor, alive: Tensor) -> Tensor:
-        """probs [G, N, M] of the learned/random graph policy."""
-        return self.graph(h.detach(), self.condition(h, state), alive)
+        """probs [G, N, M] of the learned/random graph policy; h [G, N, H], state [G, S]
+        (its last N x F entries are the agents' own features when the env has them)."""
+        F = self.graph.agent_features
+        x = state[:, state.shape[1] - h.shape[1] * F :].reshape(*h.shape[:2], F) if F else None
+        return self.graph(h.detach(), self.condition(h, state), alive, x)
 
     def sample_graph(
         self,

@@ -24,6 +24,7 @@ from ddfg.envs.hopp import (
     N_ACTIONS,
     ORIGINAL_PP,
     HOPPRules,
+    position_features,
     validate_placement,
 )
 
@@ -287,7 +288,6 @@ class BatchHOPredatorPrey:
         n, p, g = self.n_agents, self.n_prey, self.grid_size
         self.episode_limit = self.max_steps
         self.obs_dim = 2 * (2 * self.obs_radius + 1) ** 2
-        self.state_dim = 2 * g * g
 
         if seeds is None or isinstance(seeds, (int, np.integer)):
             seed_list = [None if seeds is None else int(seeds) + i for i in range(b)]
@@ -350,8 +350,15 @@ class BatchHOPredatorPrey:
             self._state,
             self._avail,
         )
+        self._write_positions()
         self._started |= mask
         return self._views[:3]
+
+    def _write_positions(self) -> None:
+        """The state's who-stands-where block (``state_positions``), after the kernels."""
+        if self.state_positions:
+            g = self.grid_size
+            position_features(self._apos, g, self._state[:, 2 * g * g :])
 
     def reset(self, mask=None):
         """Reset the envs where mask (bool [B]) is True, all if None, each from its own
@@ -434,4 +441,5 @@ class BatchHOPredatorPrey:
             self._terminated,
             self._truncated,
         )
+        self._write_positions()
         return self._views

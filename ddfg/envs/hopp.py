@@ -84,6 +84,11 @@ class HOPPRules:
     occupied target makes the move fail, as in the paper's code)."""
     invalid_action: Literal["stay", "raise"] = "stay"
     """An unavailable action is executed as stay, or raises ValueError."""
+    state_positions: bool = False
+    """The state also says who stands where: after the grid, each agent's row and column
+    one-hot (N x 2G entries, agent order; ``agent_state_features`` = 2G). The grid alone
+    has no identities, so without it the graph policy cannot tell which agents are near
+    each other (docs/fidelity.md §4.17). Observations are unchanged."""
 
     def check(self) -> HOPPRules:
         """Raise ValueError naming the first bad setting; else the rules with plain Python
@@ -114,8 +119,9 @@ class HOPPRules:
         ):
             if ints[name] < low:
                 raise ValueError(f"{name} must be >= {low}, got {ints[name]}")
-        if not isinstance(self.mask_occupied, (bool, np.bool_)):
-            raise ValueError(f"mask_occupied must be true or false, got {self.mask_occupied!r}")
+        for name in ("mask_occupied", "state_positions"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("capture_neighbourhood", "catch_neighbourhood"):
             if ints[name] not in (4, 8):
                 raise ValueError(f"{name} must be 4 or 8, got {ints[name]}")
@@ -142,6 +148,7 @@ class HOPPRules:
             time_penalty=float(self.time_penalty),
             mask_occupied=bool(self.mask_occupied),
             invalid_action=self.invalid_action,
+            state_positions=bool(self.state_positions),
         )
         return HOPPRules(**plain)
 
@@ -158,6 +165,18 @@ class HOPPRules:
         env.rules = self
         for f in fields(self):
             setattr(env, f.name, getattr(self, f.name))
+        env.agent_state_features = 2 * self.grid_size if self.state_positions else 0
+        env.state_dim = 2 * self.grid_size**2 + self.n_agents * env.agent_state_features
+
+
+def position_features(apos: np.ndarray, grid_size: int, out: np.ndarray) -> None:
+    """Write agents' one-hot rows and columns: apos int [..., N, 2] -> out [..., N * 2G]
+    (agent i's block: G entries for its row, then G for its column), in place."""
+    g = grid_size
+    feats = np.zeros((*apos.shape[:-1], 2 * g), dtype=out.dtype)
+    np.put_along_axis(feats, apos[..., :1], 1, axis=-1)
+    np.put_along_axis(feats, apos[..., 1:] + g, 1, axis=-1)
+    out[...] = feats.reshape(out.shape)  # out may be a strided view (the batch's columns)
 
 
 def validate_placement(options: Mapping, grid_size: int, n_agents: int, n_prey: int):
@@ -202,7 +221,8 @@ class HOPredatorPrey(ParallelEnv):
     Observation per agent: uint8 [2 * (2r+1)**2], an egocentric window with channels
     [agents, prey] (channel-major, row-major inside a channel; the agent itself is in the
     agents channel; off-grid cells 0). ``state()``: uint8 [2 * G * G], the whole grid with the
-    same two channels. ``infos[agent]["action_mask"]``: uint8 [6], 1 = available.
+    same two channels (then who stands where, with ``state_positions``).
+    ``infos[agent]["action_mask"]``: uint8 [6], 1 = available.
     """
 
     metadata = {"render_modes": ["rgb_array"], "name": "hopp_v0", "is_parallelizable": True}
@@ -221,7 +241,6 @@ class HOPredatorPrey(ParallelEnv):
         self._catch_offsets = ORTHOGONAL + (DIAGONAL if rules.catch_neighbourhood == 8 else ())
         self._window = 2 * self.obs_radius + 1
         self.obs_dim = 2 * self._window**2
-        self.state_dim = 2 * self.grid_size**2
 
         self.possible_agents = [f"agent_{i}" for i in range(self.n_agents)]
         self.agents: list[str] = []
@@ -304,13 +323,18 @@ class HOPredatorPrey(ParallelEnv):
         return window.reshape(-1)
 
     def state(self) -> np.ndarray:
-        """uint8 [2 * G * G]: channel 0 agents, channel 1 live prey, each row-major."""
-        grid = np.zeros((2, self.grid_size, self.grid_size), dtype=np.uint8)
+        """uint8 [state_dim]: channel 0 agents, channel 1 live prey, each row-major; then,
+        with ``state_positions``, each agent's one-hot row and column."""
+        g = self.grid_size
+        out = np.zeros(self.state_dim, dtype=np.uint8)
+        grid = out[: 2 * g * g].reshape(2, g, g)
         for r, c in self._agent_pos:
             grid[0, r, c] = 1
         for r, c in self._live_prey():
             grid[1, r, c] = 1
-        return grid.reshape(-1)
+        if self.state_positions:
+            position_features(self.agent_positions, g, out[2 * g * g :])
+        return out
 
     def _outputs(self):
         masks = self.action_masks()

@@ -44,3 +44,38 @@ def test_an_untrained_learned_graph_is_uniform_and_the_arms_are_paired(tmp_path)
     assert by["sample"]["return_mean"] == by["uniform"]["return_mean"]
     assert by["sample"]["minus_uniform"] == 0.0 and "minus_uniform" not in by["uniform"]
     assert "factor_distance" in by["sample"]  # HO-PP reports where its factors' agents are
+
+
+def test_the_oracle_graphs_group_agents_that_stand_near_each_other():
+    """``near``: a factor is its anchor and the Dmax - 1 agents nearest it (no closer agent
+    left out); ``prey``: a living prey's factor holds its Dmax nearest agents (brute force
+    over random scenes)."""
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        B, N, P, M, k = 3, 9, 4, 6, 3
+        apos = rng.integers(0, 10, size=(B, N, 2))
+        ppos = rng.integers(0, 10, size=(B, P, 2))
+        palive = rng.random((B, P)) < 0.6
+        cheb = np.abs(apos[:, :, None] - apos[:, None]).max(-1)
+        near = graph_ablation.proximity_graph("near", apos, M, k, rng)
+        assert (near.sum(1) == k).all()
+        for b in range(B):
+            for j in range(M):
+                members = set(np.flatnonzero(near[b, :, j]))
+                # some member is the anchor: the others are its nearest, none nearer left out
+                ok = [
+                    a
+                    for a in members
+                    if max(cheb[b, a, m] for m in members - {a})
+                    <= min(cheb[b, a, o] for o in set(range(N)) - members)
+                ]
+                assert ok, (b, j, members)
+        prey = graph_ablation.proximity_graph("prey", apos, M, k, rng, ppos, palive)
+        for b in range(B):
+            for j, p in enumerate(np.flatnonzero(palive[b])):
+                d = np.abs(apos[b] - ppos[b, p]).max(-1)
+                members = np.flatnonzero(prey[b, :, j])
+                others = np.setdiff1d(np.arange(N), members)
+                assert len(members) == k and d[members].max() <= d[others].min()
+    with pytest.raises(ValueError, match="unknown oracle rule 'far'"):
+        graph_ablation.proximity_graph("far", apos, M, k, rng)

@@ -371,6 +371,24 @@ def test_graph_policy_gradients_reach_hypernetwork_not_hidden():
     assert hidden.grad is None
 
 
+def test_graph_policy_tells_agents_apart_by_their_own_features():
+    """Agents with the same hidden state are equally probable for every factor unless their
+    own features (``agent_features``: HO-PP's positions) differ; then they are told apart."""
+    torch.manual_seed(2)
+    pol = GraphPolicy(4, 3, 8, 6, agent_features=5, init_gain=1.0)
+    hidden = torch.randn(2, 1, 8).expand(2, 4, 8).contiguous()
+    cond = torch.randn(2, 6)
+    same = torch.zeros(2, 4, 5)
+    same[..., 0] = 1
+    probs = pol(hidden, cond, None, same)
+    torch.testing.assert_close(probs, torch.full_like(probs, 0.25))
+    apart = torch.eye(5)[:4].expand(2, 4, 5)  # each agent its own one-hot feature
+    probs = pol(hidden, cond, None, apart)
+    assert (probs.std(dim=1) > 1e-3).all()
+    with pytest.raises(ValueError, match=r"agent_x must be \[2, 4, 5\], got None"):
+        pol(hidden, cond)
+
+
 def test_graph_policy_random_kind_and_unknown_kind():
     pol = GraphPolicy(5, 7, 8, 6, kind="random")
     assert list(pol.parameters()) == []

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from ddfg import config as C
 from ddfg.algos.ops import prev_actions
@@ -520,3 +521,29 @@ def test_a_loaded_checkpoint_keeps_the_configs_entropy_weight_unless_it_adapts(t
     new = build(new_cfg, old.spec)
     new.load_state_dict(state)
     assert new.entropy_coef == (0.001 if target is None else 0.0123)
+
+
+def test_the_graph_policy_reads_each_agents_position_from_the_state():
+    """With ``env.state_positions`` the learned graph sees who stands where: DDFG hands the
+    graph policy each agent's one-hot row and column from the state (checked against the
+    env's own positions), and the probabilities depend on them."""
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec, make_batch_env
+
+    keys = [*TINY, "env.state_positions=true", "algo.graph_policy=learned"]
+    cfg = C.load_config(None, [*keys, "algo.graph_init_gain=1", "algo.n_factors=3"])
+    spec = env_spec(cfg)
+    g, n = cfg.env.grid_size, cfg.env.n_agents
+    assert spec.agent_state_features == 2 * g and spec.state_dim == 2 * g * g + n * 2 * g
+    net = build(cfg, spec).net
+    env = make_batch_env(cfg.env, 2, 0)
+    _, state, _ = env.reset()
+    pos = torch.as_tensor(env.agent_positions)  # [2, N, 2]
+    x = torch.cat([F.one_hot(pos[..., 0], g), F.one_hot(pos[..., 1], g)], -1).float()
+    torch.manual_seed(0)
+    h = torch.randn(1, 1, cfg.algo.hidden_dim).expand(2, n, -1)  # the agents alike but for x
+    state, alive = torch.as_tensor(np.asarray(state)), torch.ones(2, n, dtype=torch.bool)
+    probs = net.graph_probs(h, state, alive)
+    torch.testing.assert_close(probs, net.graph(h, state.float(), alive, x))
+    assert (probs.std(dim=1) > 1e-4).all()  # agents with the same hidden state told apart
+    assert not torch.allclose(probs, net.graph(h, state.float(), alive, x.flip(1)))

@@ -48,6 +48,15 @@ CONFIGS = {
         max_steps=10,
         mask_occupied=False,
     ),
+    # the state also says who stands where (each agent's one-hot row and column)
+    "crowded_positions": dict(
+        grid_size=6,
+        n_agents=8,
+        n_prey=2,
+        n_catchers=2,
+        max_steps=10,
+        state_positions=True,
+    ),
 }
 
 
@@ -305,3 +314,33 @@ def test_unmasked_moves_into_occupied_cells_are_available_and_fail():
     masked = BatchHOPredatorPrey(1, seeds=0, grid_size=4, n_agents=2, n_prey=1, n_catchers=2)
     masked.reset()
     assert list(masked.reset_to(0, agents, prey, seed=0)[2][0][0, :4]) == [0, 0, 0, 0]
+
+
+def decoded_positions(state: np.ndarray, g: int, n: int) -> np.ndarray:
+    """The agents' (row, col) read back from a state's who-stands-where block: [..., N, 2]."""
+    block = state[..., 2 * g * g :].reshape(*state.shape[:-1], n, 2 * g)
+    assert (block[..., :g].sum(-1) == 1).all() and (block[..., g:].sum(-1) == 1).all()
+    return np.stack([block[..., :g].argmax(-1), block[..., g:].argmax(-1)], axis=-1)
+
+
+def test_state_positions_say_who_stands_where_after_resets_and_steps():
+    g, n = 10, 9
+    plain = BatchHOPredatorPrey(3, seeds=7)
+    env = BatchHOPredatorPrey(3, seeds=7, state_positions=True)
+    assert (plain.state_dim, plain.agent_state_features) == (2 * g * g, 0)
+    assert (env.state_dim, env.agent_state_features) == (2 * g * g + n * 2 * g, 2 * g)
+    _, state, avail = env.reset()
+    _, plain_state, _ = plain.reset()
+    assert (state[:, : 2 * g * g] == plain_state).all()  # the grid is unchanged
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        assert (decoded_positions(np.asarray(state), g, n) == env.agent_positions).all()
+        _, state, avail, *_ = env.step(choose(rng, avail))
+    env.reset_to(1, [(r, r) for r in range(n)], [(0, 9), (9, 0), (1, 8), (8, 1), (2, 7), (7, 2)])
+    state = np.asarray(env._state)
+    assert (decoded_positions(state[1], g, n) == [(r, r) for r in range(n)]).all()
+
+
+def test_state_positions_must_be_a_bool():
+    with pytest.raises(ValueError, match="state_positions must be true or false"):
+        BatchHOPredatorPrey(1, state_positions="yes")

@@ -511,11 +511,11 @@ def validate(cfg: Config) -> None:
         ok = algos.get(cfg.algo.name).supports_action_bias
         check(ok, "algo.explore_bias_std", f"algo.name={cfg.algo.name} does not support it")
     # most_probable / mode pick sets of the with-replacement law, which distinct draws lack
-    distinct = getattr(cfg.algo, "graph_draws", "replacement") == "distinct"
+    draws = getattr(cfg.algo, "graph_draws", "replacement")
     check(
-        not distinct or cfg.eval.graph not in ("most_probable", "mode"),
+        draws == "replacement" or cfg.eval.graph not in ("most_probable", "mode"),
         "eval.graph",
-        "scores the with-replacement draws; with algo.graph_draws='distinct' use sample or topk",
+        f"scores the with-replacement draws; with algo.graph_draws='{draws}' use sample or topk",
     )
 
 

@@ -18,6 +18,14 @@ to group, never an order. Its exact set probability is the sum over the |G|! ord
 which G can be drawn, ``prod_k p_(k) / (1 - p_(1) - .. - p_(k-1))``
 (``distinct_set_log_prob``).
 
+``draws="chained"`` (ours) draws without replacement too, but each later draw leans toward
+the agents already drawn: the next agent's logit is log p_ij + sum over the drawn k of
+``pair[b, i, k]`` (a symmetric [B, N, N] score of agent pairs, e.g. of where they stand), so
+one factor can group agents that belong together, which a single distribution per factor
+can only do by luck. With pair = 0 it is the distinct draw. Its exact set probability sums
+the same |G|! orders, each a product of the successive softmaxes
+(``chained_set_log_prob``).
+
 Conventions: ``probs`` and ``adjacency`` are ``[B, N, M]`` (batch, agents, factors), as the
 paper's adjacency matrix A_t in {0,1}^{N x M}. All functions are pure (no state besides
 cached index tables) and vectorised over B and M.
@@ -37,6 +45,7 @@ __all__ = [
     "GRAPH_POLICY_KINDS",
     "GraphPolicy",
     "adjacency_from_groups",
+    "chained_set_log_prob",
     "distinct_set_log_prob",
     "distinct_share",
     "draw_factor_graph",
@@ -47,6 +56,7 @@ __all__ = [
     "group_factors",
     "mode_sets",
     "most_probable_sets",
+    "sample_chained_factor_graph",
     "sample_distinct_factor_graph",
     "sample_factor_graph",
     "top_agents",
@@ -57,12 +67,15 @@ __all__ = [
 
 GRAPH_POLICY_KINDS = ("learned", "random")
 # How a factor's Dmax agents are drawn: with replacement (the paper) | without (ours).
-GRAPH_DRAWS = ("replacement", "distinct")
+GRAPH_DRAWS = ("replacement", "distinct", "chained")
 
 # Keep the [B, M, subsets, terms] intermediates of most_probable_sets under this many elements.
 _CHUNK_ELEMENTS = 1 << 22
 # Set log-probabilities within this of the best count as tied (float64 round-off only).
 _TIE_TOL = 1e-9
+# A finite stand-in for -inf in the chained softmaxes: no NaN gradient where a row has no
+# drawable agent (such sets get -inf afterwards).
+_NEG = -1e30
 
 
 # ----------------------------------------------------------------------------- tables
@@ -248,15 +261,67 @@ def _top_sets(keys: Tensor, positive: Tensor, k: int) -> Tensor:
     return adj & positive
 
 
-def draw_factor_graph(
-    probs: Tensor, max_order: int, draws: str, generator: torch.Generator | None = None
+def _check_chain(probs: Tensor, pair: Tensor) -> None:
+    b, n, _ = probs.shape
+    if pair.shape != (b, n, n):
+        raise ValueError(f"pair must be [{b}, {n}, {n}] (B, N, N), got {tuple(pair.shape)}")
+
+
+def sample_chained_factor_graph(
+    probs: Tensor, pair: Tensor, max_order: int, generator: torch.Generator | None = None
 ) -> Tensor:
-    """``sample_factor_graph`` (draws="replacement") or ``sample_distinct_factor_graph``
-    (draws="distinct"): probs Tensor[B, N, M] -> BoolTensor[B, N, M]."""
+    """Sample an adjacency matrix whose factors draw ``max_order`` agents without
+    replacement, each draw from softmax_i(log p_ij + sum over the drawn k of pair[b, i, k])
+    over the agents not yet drawn (module docstring).
+
+    probs: Tensor[B, N, M] (zero entries never drawn), pair: Tensor[B, N, N] ->
+    BoolTensor[B, N, M] with min(max_order, #positive agents) True per column. No gradient;
+    ``chained_set_log_prob`` scores the sets.
+    """
+    if probs.dim() != 3:
+        raise ValueError(f"probs must be [B, N, M], got shape {tuple(probs.shape)}")
+    if max_order < 1:
+        raise ValueError(f"max_order must be >= 1, got {max_order}")
+    _check_chain(probs, pair)
+    p = probs.detach()
+    if p.dtype not in (torch.float32, torch.float64):
+        p = p.float()
+    pr = pair.detach().to(p.dtype)
+    b, n, m = p.shape
+    logp, positive = _safe_log(p.transpose(1, 2))  # [B, M, N]
+    free = positive.clone()  # drawable: positive and not drawn yet
+    bonus = torch.zeros_like(logp)
+    adj = torch.zeros(b, m, n, dtype=torch.bool, device=p.device)
+    tiny = torch.finfo(p.dtype).tiny
+    rows = torch.arange(b, device=p.device)[:, None]
+    for _ in range(min(max_order, n)):
+        u = torch.rand(logp.shape, dtype=p.dtype, generator=generator, device=p.device)
+        keys = torch.where(free, logp + bonus - (-u.clamp_min(tiny).log()).log(), -math.inf)
+        pick = keys.argmax(dim=-1)  # [B, M]: Gumbel-max, one draw per factor
+        ok = free.gather(2, pick[..., None]).squeeze(-1)  # a factor with agents left
+        # (a factor with no agent left picks an arbitrary index: it must not touch adj)
+        adj |= torch.nn.functional.one_hot(pick, n).bool() & ok[..., None]
+        free &= ~adj
+        bonus = bonus + torch.where(ok[..., None], pr[rows, pick], torch.zeros_like(bonus))
+    return adj.transpose(1, 2).contiguous()
+
+
+def draw_factor_graph(
+    probs: Tensor,
+    max_order: int,
+    draws: str,
+    generator: torch.Generator | None = None,
+    pair: Tensor | None = None,
+) -> Tensor:
+    """``sample_factor_graph`` (draws="replacement"), ``sample_distinct_factor_graph``
+    ("distinct") or ``sample_chained_factor_graph`` ("chained"; ``pair`` None: zeros, the
+    distinct draw): probs Tensor[B, N, M] -> BoolTensor[B, N, M]."""
     if draws == "replacement":
         return sample_factor_graph(probs, max_order, generator=generator)
-    if draws == "distinct":
+    if draws == "distinct" or (draws == "chained" and pair is None):
         return sample_distinct_factor_graph(probs, max_order, generator=generator)
+    if draws == "chained":
+        return sample_chained_factor_graph(probs, pair, max_order, generator=generator)
     raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
 
 
@@ -339,14 +404,71 @@ def distinct_set_log_prob(
     return torch.where(drawable & ~has_zero, out, -math.inf)
 
 
-def draws_log_prob(
-    probs: Tensor, adjacency: Tensor, max_order: int, draws: str, *, members: Tensor | None = None
+def chained_set_log_prob(
+    probs: Tensor,
+    pair: Tensor,
+    adjacency: Tensor,
+    max_order: int,
+    *,
+    members: Tensor | None = None,
 ) -> Tensor:
-    """``set_log_prob`` (draws="replacement") or ``distinct_set_log_prob`` ("distinct")."""
+    """Exact log probability of each factor's agent set under ``max_order`` chained draws
+    (``sample_chained_factor_graph``).
+
+    probs: Tensor[B, N, M]; pair: Tensor[B, N, N]; adjacency: BoolTensor[B, N, M] ->
+    Tensor[B, M]. As for ``distinct_set_log_prob``, only sets of min(Dmax, #positive)
+    agents can be drawn; P(G) = sum over the orderings (g_1..g_d) of G of prod_t
+    softmax_t(g_t), the t-th softmax over the agents not drawn before it of log p_ij + the
+    pair scores to g_1..g_(t-1). logsumexp over the d! <= 24 orderings; other sets -inf,
+    with finite gradients everywhere. ``members``: as for ``set_log_prob``.
+    """
+    _check_pair(probs, adjacency, max_order)
+    _check_chain(probs, pair)
+    b, n, m = probs.shape
+    k = min(max_order, n)
+    orders = factor_orders(adjacency)
+    logp, positive = _safe_log(probs.transpose(1, 2))  # [B, M, N]
+    n_pos = positive.sum(dim=-1)
+    if members is None:
+        members = factor_agents(adjacency, k)  # [B, M, k]
+    pair = pair.to(logp.dtype)
+    out = probs.new_full((b, m), -math.inf)
+    rows = torch.arange(b, device=probs.device)[:, None, None]
+    for d in range(1, k + 1):
+        perms = torch.tensor(list(itertools.permutations(range(d))), device=probs.device)
+        seq = members[..., :d][..., perms]  # [B, M, d!, d]: the members in each order
+        scores = logp[:, :, None, :].expand(b, m, len(perms), n)
+        open_ = positive[:, :, None, :].expand_as(scores)
+        total = torch.zeros(seq.shape[:3], dtype=logp.dtype, device=logp.device)
+        for t in range(d):
+            g = seq[..., t : t + 1]  # [B, M, d!, 1]
+            lse = torch.logsumexp(scores.masked_fill(~open_, _NEG), dim=-1)
+            total = total + scores.gather(-1, g).squeeze(-1) - lse
+            open_ = open_.scatter(-1, g, False)
+            scores = scores + pair[rows, seq[..., t]]  # [B, M, d!, N]: leaning toward g
+        out = torch.where(orders == d, torch.logsumexp(total, dim=-1), out)
+    drawable = orders == torch.clamp(n_pos, max=max_order)
+    has_zero = (adjacency & ~positive.transpose(1, 2)).any(dim=1)
+    return torch.where(drawable & ~has_zero, out, -math.inf)
+
+
+def draws_log_prob(
+    probs: Tensor,
+    adjacency: Tensor,
+    max_order: int,
+    draws: str,
+    *,
+    members: Tensor | None = None,
+    pair: Tensor | None = None,
+) -> Tensor:
+    """``set_log_prob`` (draws="replacement"), ``distinct_set_log_prob`` ("distinct") or
+    ``chained_set_log_prob`` ("chained"; ``pair`` None: the distinct law)."""
     if draws == "replacement":
         return set_log_prob(probs, adjacency, max_order, members=members)
-    if draws == "distinct":
+    if draws == "distinct" or (draws == "chained" and pair is None):
         return distinct_set_log_prob(probs, adjacency, max_order, members=members)
+    if draws == "chained":
+        return chained_set_log_prob(probs, pair, adjacency, max_order, members=members)
     raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
 
 
@@ -551,6 +673,11 @@ class GraphPolicy(nn.Module):
     x_i] W1 + b1): the agent's own features, where the state alone says nothing of which
     agent is which.
 
+    ``pair=True`` (for ``draws="chained"``): ``pair_scores`` gives the chained draws' pair
+    term, a symmetric bilinear form z_i^T W z_k of the agents' own features (their hidden
+    states where the env has none), W a plain parameter, zero at first (then the chained
+    draw is the distinct one).
+
     Hidden states are the Q network's GRU states; the graph policy never trains the RNN
     (``hidden`` is detached inside ``forward``).
     """
@@ -567,6 +694,7 @@ class GraphPolicy(nn.Module):
         kind: str = "learned",
         init_gain: float = 0.0,
         agent_features: int = 0,
+        pair: bool = False,
     ) -> None:
         super().__init__()
         if kind not in GRAPH_POLICY_KINDS:
@@ -596,6 +724,21 @@ class GraphPolicy(nn.Module):
             with torch.no_grad():
                 self.action.weight.mul_(init_gain)
                 self.action.bias.mul_(init_gain)
+        self.has_pair = pair and kind == "learned"
+        if self.has_pair:
+            d = agent_features or hidden_dim
+            self.pair_w = nn.Parameter(torch.zeros(d, d))
+
+    def pair_scores(self, hidden: Tensor, agent_x: Tensor | None = None) -> Tensor:
+        """hidden Tensor[B, N, H], agent_x Tensor[B, N, F] (F = ``agent_features``) ->
+        the chained draws' pair term Tensor[B, N, N], symmetric, zero on the diagonal."""
+        if not self.has_pair:
+            raise ValueError("this graph policy has no pair term (pair=False or kind=random)")
+        z = (agent_x if self.agent_features else hidden).detach().to(self.pair_w.dtype)
+        w = (self.pair_w + self.pair_w.T) / 2
+        scores = z @ w @ z.transpose(1, 2)
+        eye = torch.eye(scores.shape[-1], dtype=torch.bool, device=scores.device)
+        return scores.masked_fill(eye, 0.0)
 
     def forward(
         self,

@@ -78,6 +78,9 @@ class DDFGSettings(MaxPlusSettings):
     graph_embed: int = 32
     lr_v: float = 5e-4
     lr_graph: float = 1e-5
+    lr_graph_pair: float | None = None
+    """graph_draws=chained: the pair term's learning rate (null: lr_graph). Its zero start
+    and one-hot features make it slow at lr_graph."""
     graph_init_gain: float = 0.0
     """Learned graph policy: its logit layer's default init times this; 0 = exactly uniform
     at the start (the paper's code: 0.01, near-uniform and state-dependent)."""
@@ -96,11 +99,13 @@ class DDFGSettings(MaxPlusSettings):
     entropy)), so the graph policy may sharpen only as far as the target (against the
     collapse of docs/fidelity.md §4.2)."""
     graph_entropy_lr: float = 0.05
-    graph_draws: Literal["replacement", "distinct"] = "replacement"
+    graph_draws: Literal["replacement", "distinct", "chained"] = "replacement"
     """How each factor draws its Dmax agents: with replacement (the paper: orders 1..Dmax,
     the quasi-multinomial) | distinct (without replacement: every factor has min(Dmax,
-    alive) agents, so a learned graph chooses whom to group and cannot drift to low orders;
-    exact set probabilities either way)."""
+    alive) agents, so a learned graph chooses whom to group and cannot drift to low orders)
+    | chained (distinct, each later draw leaning toward the agents already drawn by a
+    learned pair score of their own features, e.g. ``env.state_positions``; zero at first,
+    so it starts as distinct): exact set probabilities in every case."""
     graph_baseline: Literal["batch", "order"] = "batch"
     """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
     the factors of the same order (no preference for an order by its heads' scale)."""
@@ -180,6 +185,8 @@ class DDFGSettings(MaxPlusSettings):
         self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
         for k in ("lr_v", "lr_graph"):
             self.need(getattr(self, k) > 0, k, "learning rates must be > 0")
+        ok = self.lr_graph_pair is None or self.lr_graph_pair > 0
+        self.need(ok, "lr_graph_pair", "must be null or > 0")
         self.need(0 < self.td_over_weight <= 10, "td_over_weight", "must be in (0, 10]")
         finish = self.td_over_weight_finish
         ok = finish is None or 0 < finish <= 10
@@ -229,6 +236,7 @@ class DDFGPolicy(RecurrentPolicy):
                 kind=self.kind,
                 init_gain=a.graph_init_gain,
                 agent_features=spec.agent_state_features,
+                pair=a.graph_draws == "chained",
             )
 
     def initial_state(self, batch: int) -> Tensor:
@@ -243,9 +251,20 @@ class DDFGPolicy(RecurrentPolicy):
     def graph_probs(self, h: Tensor, state: Tensor, alive: Tensor) -> Tensor:
         """probs [G, N, M] of the learned/random graph policy; h [G, N, H], state [G, S]
         (its last N x F entries are the agents' own features when the env has them)."""
+        return self.graph(h.detach(), self.condition(h, state), alive, self._agent_x(h, state))
+
+    def _agent_x(self, h: Tensor, state: Tensor) -> Tensor | None:
+        """The agents' own features [G, N, F]: the state's last N x F entries (or None)."""
         F = self.graph.agent_features
-        x = state[:, state.shape[1] - h.shape[1] * F :].reshape(*h.shape[:2], F) if F else None
-        return self.graph(h.detach(), self.condition(h, state), alive, x)
+        if not F:
+            return None
+        return state[:, state.shape[1] - h.shape[1] * F :].reshape(*h.shape[:2], F).float()
+
+    def graph_pair(self, h: Tensor, state: Tensor) -> Tensor | None:
+        """The chained draws' pair term [G, N, N] (None: no such term, distinct draws)."""
+        if self.graph is None or not self.graph.has_pair:
+            return None
+        return self.graph.pair_scores(h.detach(), self._agent_x(h, state))
 
     def sample_graph(
         self,
@@ -263,11 +282,12 @@ class DDFGPolicy(RecurrentPolicy):
                 self.fixed_adj if self.kind == "full" else torch.zeros(N, 0, dtype=torch.bool)
             ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
+        pair = None
         if greedy and self.eval_graph == "uniform":
             # the same Q under a uniform graph: what the learned graph adds, at one checkpoint
             probs = uniform_probs(alive, self.n_factors)
         else:
-            probs = self.graph_probs(h, state, alive)
+            probs, pair = self.graph_probs(h, state, alive), self.graph_pair(h, state)
         if greedy and self.eval_graph == "most_probable":
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":
@@ -275,8 +295,8 @@ class DDFGPolicy(RecurrentPolicy):
         elif greedy and self.eval_graph == "topk":
             adj = top_agents(probs, self.max_order, generator=generator)
         else:
-            adj = draw_factor_graph(probs, self.max_order, self.draws, generator=generator)
-        return adj, draws_log_prob(probs, adj, self.max_order, self.draws)
+            adj = draw_factor_graph(probs, self.max_order, self.draws, generator, pair)
+        return adj, draws_log_prob(probs, adj, self.max_order, self.draws, pair=pair)
 
     def factors(self, h: Tensor, adjacency: Tensor, heads: FactorHeads | None = None) -> Factors:
         return build_factors(
@@ -448,6 +468,7 @@ def graph_loss(
     entropy_coef: float,
     draws: str = "replacement",
     members: Tensor | None = None,
+    pair: Tensor | None = None,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
     minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached), all means
@@ -456,8 +477,8 @@ def graph_loss(
     probs [R, N, M] (the graph policy now), adjacency Bool[R, N, M] (sampled), old_logp
     [R, M] (at sampling), adv [R, M]: the valid (acted-on) steps only, so that no epoch
     spends the hypernetwork on padding. ``members``: ``factor_agents(adjacency, Dmax)``,
-    the same for every epoch."""
-    logp = draws_log_prob(probs, adjacency, max_order, draws, members=members)
+    the same for every epoch. ``pair`` [R, N, N]: the chained draws' pair term now."""
+    logp = draws_log_prob(probs, adjacency, max_order, draws, members=members, pair=pair)
     ratio = torch.exp(logp - old_logp)
     clipped = ratio.clamp(1 - clip, 1 + clip)
     pg = -torch.min(ratio * adv, clipped * adv).mean()
@@ -500,9 +521,12 @@ class DDFG(Algorithm):
             self.v_opt = torch.optim.Adam(self.vheads.parameters(), lr=a.lr_v, eps=a.adam_eps)
         self.g_opt = None
         if self.net.graph is not None and self.net.kind == "learned":
-            self.g_opt = torch.optim.Adam(
-                self.net.graph.parameters(), lr=a.lr_graph, eps=a.adam_eps
-            )
+            g = self.net.graph
+            rest = [p for n, p in g.named_parameters() if n != "pair_w"]
+            groups = [{"params": rest}]
+            if g.has_pair:
+                groups.append({"params": [g.pair_w], "lr": a.lr_graph_pair or a.lr_graph})
+            self.g_opt = torch.optim.Adam(groups, lr=a.lr_graph, eps=a.adam_eps)
         self.uses_graph_buffer = self.g_opt is not None
         # the entropy bonus's weight, adapted towards graph_entropy_target when one is set
         self.entropy_coef = a.entropy_coef
@@ -626,11 +650,16 @@ class DDFG(Algorithm):
         hr = h[rows]
         if a.graph_team_prior == "uniform":
             probs = uniform_probs(batch.alive.reshape(B * T1, N)[rows], self.net.n_factors)
+            pair = None
         else:
             state = batch.state.reshape(B * T1, -1)[rows]
             probs = self.net.graph_probs(hr, state, batch.alive.reshape(B * T1, N)[rows])
+            pair = self.net.graph_pair(hr, state)
+        draws = a.graph_draws if a.graph_team_prior == "policy" else "distinct"
         alt = [
-            self.net.factors(hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws), heads)
+            self.net.factors(
+                hr, draw_factor_graph(probs, self.net.max_order, draws, pair=pair), heads
+            )
             for _ in range(a.graph_team_draws)
         ]
         u_alt = [self.net.greedy(x, avail) for x in alt]
@@ -669,7 +698,7 @@ class DDFG(Algorithm):
         stats = {}
         distinct = distinct_share(adj)
         for _ in range(a.ppo_epochs):
-            probs = self.net.graph_probs(h, state, alive)
+            probs, pair = self.net.graph_probs(h, state, alive), self.net.graph_pair(h, state)
             loss, parts = graph_loss(
                 probs,
                 adj,
@@ -680,6 +709,7 @@ class DDFG(Algorithm):
                 entropy_coef=self.entropy_coef,
                 draws=a.graph_draws,
                 members=members,
+                pair=pair,
             )
             self.g_opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -695,6 +725,8 @@ class DDFG(Algorithm):
             self.entropy_coef *= math.exp(a.graph_entropy_lr * gap)
         stats["graph_entropy_coef"] = self.entropy_coef
         stats["graph_distinct"] = distinct
+        if pair is not None:  # how far the chained draws lean (0: the distinct draw)
+            stats["graph_pair_rms"] = pair.detach().pow(2).mean().sqrt().item()
         return stats
 
     def state_dict(self) -> dict:

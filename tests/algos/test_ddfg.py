@@ -64,6 +64,8 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
         ("batch", "replacement", "marginal"),
         ("batch", "distinct", "team"),
         ("batch", "replacement", "team"),
+        ("batch", "chained", "value"),
+        ("batch", "chained", "marginal"),
     ],
 )
 def test_graph_update_improves_the_ppo_objective(baseline, draws, advantage):
@@ -76,7 +78,7 @@ def test_graph_update_improves_the_ppo_objective(baseline, draws, advantage):
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
     orders = batch.adjacency[:, :-1].sum(-2)[batch.mask.bool()]
-    if draws == "distinct":  # every stored factor holds Dmax distinct agents
+    if draws != "replacement":  # every stored factor holds Dmax distinct agents
         assert (orders == cfg.algo.max_order).all()
     else:
         assert (orders < cfg.algo.max_order).any()
@@ -547,3 +549,25 @@ def test_the_graph_policy_reads_each_agents_position_from_the_state():
     torch.testing.assert_close(probs, net.graph(h, state.float(), alive, x))
     assert (probs.std(dim=1) > 1e-4).all()  # agents with the same hidden state told apart
     assert not torch.allclose(probs, net.graph(h, state.float(), alive, x.flip(1)))
+
+
+def test_chained_draws_log_probs_of_the_actors_are_the_learners():
+    """The PPO ratio of chained draws starts at exactly 1: the log-probability stored with
+    each acted graph (pair term included) is the one the graph update recomputes; and the
+    update trains the pair term."""
+    from tests.algos.helpers import random_batch
+
+    keys = ["algo.graph_draws=chained", "algo.ppo_epochs=1", "algo.graph_init_gain=1"]
+    cfg = C.load_config(None, TINY_HOPP + keys + ["algo.lr_graph=0.001"])
+    torch.manual_seed(0)
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec
+
+    algo = build(cfg, env_spec(cfg))
+    with torch.no_grad():
+        algo.net.graph.pair_w.normal_(0.0, 0.3)
+    batch = random_batch(cfg, algo, 8, store_logp=True)
+    before = algo.net.graph.pair_w.detach().clone()
+    stats = algo.graph_update(batch)
+    assert stats["graph_ratio_dev"] < 1e-5
+    assert stats["graph_pair_rms"] > 0 and not torch.equal(before, algo.net.graph.pair_w)

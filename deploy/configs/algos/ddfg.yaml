@@ -16,6 +16,7 @@ algo:
   graph_embed: 32
   lr_v: 0.0005
   lr_graph: 0.00001
+  lr_graph_pair: null        # graph_draws=chained: the pair term's lr (null: lr_graph)
   graph_init_gain: 0.0       # logit layer init x this; 0: exactly uniform (paper's code: 0.01)
   graph_train_start: 0       # env steps before the graph policy trains (paper's code: never)
   grad_clip_graph: 0.5
@@ -29,7 +30,7 @@ algo:
   graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | interaction (its non-additive payoff) | marginal (Q_tot of the greedy choice with it minus without it) | team (the whole graph: its greedy choice by fresh graphs' Q_tot)
   graph_team_draws: 4        # team: fresh graphs per step to score with and baseline on (>= 2)
   graph_team_prior: policy   # team: the fresh graphs come from the graph policy | uniform (a fixed judge)
-  graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
+  graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax) | chained (distinct, later draws lean toward the drawn agents by a learned pair score)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)

@@ -14,3 +14,4 @@ env:
   catch_neighbourhood: 8     # 8 | 4: where a prey makes catch available
   mask_occupied: true        # false: only walls are masked (moves into agents/prey just fail)
   invalid_action: stay       # stay | raise: what an unavailable action does
+  state_positions: false     # true: the state also says who stands where (the graph policy reads it)

@@ -268,7 +268,12 @@ def _check_chain(probs: Tensor, pair: Tensor) -> None:
 
 
 def sample_chained_factor_graph(
-    probs: Tensor, pair: Tensor, max_order: int, generator: torch.Generator | None = None
+    probs: Tensor,
+    pair: Tensor,
+    max_order: int,
+    generator: torch.Generator | None = None,
+    *,
+    greedy: bool = False,
 ) -> Tensor:
     """Sample an adjacency matrix whose factors draw ``max_order`` agents without
     replacement, each draw from softmax_i(log p_ij + sum over the drawn k of pair[b, i, k])
@@ -276,7 +281,9 @@ def sample_chained_factor_graph(
 
     probs: Tensor[B, N, M] (zero entries never drawn), pair: Tensor[B, N, N] ->
     BoolTensor[B, N, M] with min(max_order, #positive agents) True per column. No gradient;
-    ``chained_set_log_prob`` scores the sets.
+    ``chained_set_log_prob`` scores the sets. ``greedy``: each draw takes the highest
+    logit instead (exact ties at random): the chained ``top_agents`` (with pair = 0 it is
+    the top-k).
     """
     if probs.dim() != 3:
         raise ValueError(f"probs must be [B, N, M], got shape {tuple(probs.shape)}")
@@ -296,7 +303,8 @@ def sample_chained_factor_graph(
     rows = torch.arange(b, device=p.device)[:, None]
     for _ in range(min(max_order, n)):
         u = torch.rand(logp.shape, dtype=p.dtype, generator=generator, device=p.device)
-        keys = torch.where(free, logp + bonus - (-u.clamp_min(tiny).log()).log(), -math.inf)
+        noise = 1e-6 * u if greedy else -(-u.clamp_min(tiny).log()).log()
+        keys = torch.where(free, logp + bonus + noise, -math.inf)
         pick = keys.argmax(dim=-1)  # [B, M]: Gumbel-max, one draw per factor
         ok = free.gather(2, pick[..., None]).squeeze(-1)  # a factor with agents left
         # (a factor with no agent left picks an arbitrary index: it must not touch adj)

@@ -639,6 +639,27 @@ def test_chained_draws_skip_dead_agents_and_score_invalid_sets_with_finite_gradi
     assert torch.isfinite(p.grad).all() and torch.isfinite(q.grad).all()
 
 
+def test_the_greedy_chain_is_the_top_k_without_a_pair_and_argmaxes_with_one():
+    torch.manual_seed(5)
+    probs = torch.softmax(torch.randn(4, 6, 5), dim=1)
+    zero = torch.zeros(4, 6, 6)
+    chain = sample_chained_factor_graph(probs, zero, 3, greedy=True)
+    assert torch.equal(chain, top_agents(probs, 3))
+    pair = torch.tensor(random_pair(6, 9), dtype=torch.float32)[None].expand(4, 6, 6)
+    chain = sample_chained_factor_graph(probs, pair, 3, greedy=True)
+    logp = probs.log()
+    for b in range(4):
+        for j in range(5):
+            drawn: list[int] = []
+            for _ in range(3):  # each step the best logit among the agents left
+                score = [
+                    logp[b, i, j] + sum(pair[b, i, d] for d in drawn) if i not in drawn else -1e9
+                    for i in range(6)
+                ]
+                drawn.append(int(np.argmax(score)))
+            assert set(chain[b, :, j].nonzero().flatten().tolist()) == set(drawn)
+
+
 def test_a_pair_term_that_favours_neighbours_makes_factors_local():
     """The point of chained draws: agents on a line, a pair score that rewards closeness;
     the chained factors' agents stand far closer together than the distinct ones'."""

@@ -48,6 +48,7 @@ from ddfg.graph_policy import (
     factor_entropy,
     mode_sets,
     most_probable_sets,
+    sample_chained_factor_graph,
     top_agents,
     uniform_probs,
 )
@@ -292,6 +293,8 @@ class DDFGPolicy(RecurrentPolicy):
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":
             adj = mode_sets(probs, self.max_order)
+        elif greedy and self.eval_graph == "topk" and pair is not None:  # the greedy chain
+            adj = sample_chained_factor_graph(probs, pair, self.max_order, generator, greedy=True)
         elif greedy and self.eval_graph == "topk":
             adj = top_agents(probs, self.max_order, generator=generator)
         else:

@@ -658,10 +658,9 @@ class DDFG(Algorithm):
             state = batch.state.reshape(B * T1, -1)[rows]
             probs = self.net.graph_probs(hr, state, batch.alive.reshape(B * T1, N)[rows])
             pair = self.net.graph_pair(hr, state)
-        draws = a.graph_draws if a.graph_team_prior == "policy" else "distinct"
-        alt = [
+        alt = [  # (a uniform prior has no pair term: chained draws are then distinct ones)
             self.net.factors(
-                hr, draw_factor_graph(probs, self.net.max_order, draws, pair=pair), heads
+                hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws, pair=pair), heads
             )
             for _ in range(a.graph_team_draws)
         ]

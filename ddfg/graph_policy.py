@@ -279,7 +279,7 @@ def sample_chained_factor_graph(
     replacement, each draw from softmax_i(log p_ij + sum over the drawn k of pair[b, i, k])
     over the agents not yet drawn (module docstring).
 
-    probs: Tensor[B, N, M] (zero entries never drawn), pair: Tensor[B, N, N] ->
+    probs: Tensor[B, N, M] (zero entries never drawn), pair: Tensor[B, N, N] (symmetric) ->
     BoolTensor[B, N, M] with min(max_order, #positive agents) True per column. No gradient;
     ``chained_set_log_prob`` scores the sets. ``greedy``: each draw takes the highest
     logit instead (exact ties at random): the chained ``top_agents`` (with pair = 0 it is
@@ -412,6 +412,31 @@ def distinct_set_log_prob(
     return torch.where(drawable & ~has_zero, out, -math.inf)
 
 
+@functools.lru_cache(maxsize=8)
+def _chain_tables(d: int) -> tuple[list[tuple[int, ...]], Tensor, Tensor, Tensor]:
+    """For the d! orders of d drawn slots: ``(prefixes, prefix_of, first, then)``.
+
+    ``prefixes``: the proper subsets of range(d) that precede some draw (size 0..d-1);
+    ``prefix_of`` Long[d!, d]: the index in ``prefixes`` of the set drawn before step t;
+    ``first``/``then`` Long[d!, d(d-1)/2]: the (earlier, later) slot pairs of each order,
+    whose pair scores the later draw gains."""
+    perms = list(itertools.permutations(range(d)))
+    prefixes = sorted(
+        {frozenset(p[:t]) for p in perms for t in range(d)}, key=lambda x: (len(x), sorted(x))
+    )
+    index = {x: i for i, x in enumerate(prefixes)}
+    prefix_of = torch.tensor([[index[frozenset(p[:t])] for t in range(d)] for p in perms])
+    pairs = [[(p[s], p[t]) for t in range(d) for s in range(t)] for p in perms]
+    first = torch.tensor([[a for a, _ in row] for row in pairs], dtype=torch.long)
+    then = torch.tensor([[b for _, b in row] for row in pairs], dtype=torch.long)
+    return (
+        [tuple(sorted(x)) for x in prefixes],
+        prefix_of,
+        first.view(len(perms), -1),
+        then.view(len(perms), -1),
+    )
+
+
 def chained_set_log_prob(
     probs: Tensor,
     pair: Tensor,
@@ -423,11 +448,13 @@ def chained_set_log_prob(
     """Exact log probability of each factor's agent set under ``max_order`` chained draws
     (``sample_chained_factor_graph``).
 
-    probs: Tensor[B, N, M]; pair: Tensor[B, N, N]; adjacency: BoolTensor[B, N, M] ->
-    Tensor[B, M]. As for ``distinct_set_log_prob``, only sets of min(Dmax, #positive)
+    probs: Tensor[B, N, M]; pair: Tensor[B, N, N] (symmetric); adjacency: BoolTensor[B, N,
+    M] -> Tensor[B, M]. As for ``distinct_set_log_prob``, only sets of min(Dmax, #positive)
     agents can be drawn; P(G) = sum over the orderings (g_1..g_d) of G of prod_t
     softmax_t(g_t), the t-th softmax over the agents not drawn before it of log p_ij + the
-    pair scores to g_1..g_(t-1). logsumexp over the d! <= 24 orderings; other sets -inf,
+    pair scores from g_1..g_(t-1). A softmax's normaliser depends only on the *set* drawn
+    before it, so each of the 2^d - 1 such sets is normalised once, and the numerators need
+    only the members' own entries; logsumexp over the d! <= 24 orderings. Other sets -inf,
     with finite gradients everywhere. ``members``: as for ``set_log_prob``.
     """
     _check_pair(probs, adjacency, max_order)
@@ -440,21 +467,28 @@ def chained_set_log_prob(
     if members is None:
         members = factor_agents(adjacency, k)  # [B, M, k]
     pair = pair.to(logp.dtype)
+    # the members' pair rows: rows[b, j, s, i] = pair[b, members[b, j, s], i]
+    onehot = torch.nn.functional.one_hot(members, n).to(logp.dtype)  # [B, M, k, N]
+    rows = torch.bmm(onehot.reshape(b, m * k, n), pair).reshape(b, m, k, n)
+    among = rows.gather(-1, members[:, :, None, :].expand(b, m, k, k))  # [B, M, k, k]
+    own = logp.gather(-1, members)  # [B, M, k]
     out = probs.new_full((b, m), -math.inf)
-    rows = torch.arange(b, device=probs.device)[:, None, None]
     for d in range(1, k + 1):
-        perms = torch.tensor(list(itertools.permutations(range(d))), device=probs.device)
-        seq = members[..., :d][..., perms]  # [B, M, d!, d]: the members in each order
-        scores = logp[:, :, None, :].expand(b, m, len(perms), n)
-        open_ = positive[:, :, None, :].expand_as(scores)
-        total = torch.zeros(seq.shape[:3], dtype=logp.dtype, device=logp.device)
-        for t in range(d):
-            g = seq[..., t : t + 1]  # [B, M, d!, 1]
-            lse = torch.logsumexp(scores.masked_fill(~open_, _NEG), dim=-1)
-            total = total + scores.gather(-1, g).squeeze(-1) - lse
-            open_ = open_.scatter(-1, g, False)
-            scores = scores + pair[rows, seq[..., t]]  # [B, M, d!, N]: leaning toward g
-        out = torch.where(orders == d, torch.logsumexp(total, dim=-1), out)
+        ok = orders == d
+        if not ok.any():
+            continue
+        prefixes, prefix_of, first, then = (
+            x if isinstance(x, list) else x.to(probs.device) for x in _chain_tables(d)
+        )
+        norms = []
+        for pre in prefixes:  # each set drawn before some step: its softmax's normaliser
+            score = logp + rows[:, :, list(pre)].sum(2) if pre else logp
+            taken = onehot[:, :, list(pre)].sum(2) > 0 if pre else torch.zeros_like(positive)
+            norms.append(torch.logsumexp(score.masked_fill(~positive | taken, _NEG), dim=-1))
+        norm = torch.stack(norms, -1)  # [B, M, |prefixes|]
+        gains = among[..., first, then].sum(-1) if d > 1 else 0.0  # [B, M, d!]
+        total = own[..., :d].sum(-1, keepdim=True) + gains - norm[..., prefix_of].sum(-1)
+        out = torch.where(ok, torch.logsumexp(total, dim=-1), out)
     drawable = orders == torch.clamp(n_pos, max=max_order)
     has_zero = (adjacency & ~positive.transpose(1, 2)).any(dim=1)
     return torch.where(drawable & ~has_zero, out, -math.inf)

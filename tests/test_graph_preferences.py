@@ -1,0 +1,26 @@
+"""scripts/graph_preferences.py: which agents stand next to a live prey or another agent."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+spec = importlib.util.spec_from_file_location(
+    "graph_preferences",
+    Path(__file__).resolve().parent.parent / "scripts" / "graph_preferences.py",
+)
+graph_preferences = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(graph_preferences)
+
+
+def test_neighbours_against_a_scene():
+    # agents at (0,0), (1,1) (diagonal neighbours), (5,5), (9,9); prey at (5,6) live and
+    # (9,8) captured: agent 2 is next to a live prey, agent 3 only to a captured one
+    agents = np.array([[[0, 0], [1, 1], [5, 5], [9, 9]]])
+    prey = np.array([[[5, 6], [9, 8]]])
+    alive = np.array([[True, False]])
+    by_prey, by_agent = graph_preferences.neighbours(agents, prey, alive)
+    assert by_prey.tolist() == [[False, False, True, False]]
+    assert by_agent.tolist() == [[True, True, False, False]]

@@ -75,6 +75,18 @@ def set_codes(adj: torch.Tensor) -> np.ndarray:
     return (adj.long() * weights[None, :, None]).sum(1).flatten().numpy()
 
 
+def full_set_counts(adj: torch.Tensor, n: int, dmax: int):
+    """How often each set of exactly dmax of n agents was drawn: (sets, counts [S])
+    (KeyError = a set of another size, which these draws must never give)."""
+    sets = [s for s in all_sets(n, dmax) if len(s) == dmax]
+    code_of = {sum(1 << i for i in s): k for k, s in enumerate(sets)}
+    counts = np.zeros(len(sets))
+    codes, freq = np.unique(set_codes(adj), return_counts=True)
+    for c, f in zip(codes, freq):
+        counts[code_of[int(c)]] += f
+    return sets, counts
+
+
 def pooled_chisquare(observed: np.ndarray, expected: np.ndarray, min_expected: float = 5.0):
     """Chi-square with bins of tiny expectation pooled into one bin."""
     small = expected < min_expected
@@ -491,12 +503,7 @@ def test_distinct_draws_match_their_log_prob_and_are_not_the_multinomial(dmax, s
     probs = column_probs(PROBS_5, n_samples, torch.float32)
     adj = draw_factor_graph(probs, dmax, "distinct", generator=gen)
     assert (factor_orders(adj) == dmax).all()  # every factor has Dmax distinct agents
-    sets = [s for s in all_sets(5, dmax) if len(s) == dmax]
-    code_of = {sum(1 << i for i in s): k for k, s in enumerate(sets)}
-    counts = np.zeros(len(sets))
-    codes, freq = np.unique(set_codes(adj), return_counts=True)
-    for c, f in zip(codes, freq):
-        counts[code_of[int(c)]] += f
+    sets, counts = full_set_counts(adj, 5, dmax)
     adj_sets = sets_to_adjacency(sets, 5)
     exact = draws_log_prob(column_probs(PROBS_5, len(sets)), adj_sets, dmax, "distinct")
     assert pooled_chisquare(counts, np.exp(exact[0].numpy()) * n_samples).pvalue > 1e-3
@@ -609,12 +616,7 @@ def test_chained_draws_match_their_log_prob_and_are_not_the_distinct_law(dmax, s
     gen = torch.Generator().manual_seed(seed)
     adj = sample_chained_factor_graph(probs, pair, dmax, generator=gen)
     assert (factor_orders(adj) == dmax).all()
-    sets = [s_ for s_ in all_sets(5, dmax) if len(s_) == dmax]
-    code_of = {sum(1 << i for i in s_): k for k, s_ in enumerate(sets)}
-    counts = np.zeros(len(sets))
-    codes, freq = np.unique(set_codes(adj), return_counts=True)
-    for c, f in zip(codes, freq):
-        counts[code_of[int(c)]] += f
+    sets, counts = full_set_counts(adj, 5, dmax)
     adj_sets = sets_to_adjacency(sets, 5)
     probs_sets = column_probs(PROBS_5, len(sets))
     exact = draws_log_prob(probs_sets, adj_sets, dmax, "chained", pair=pair[:1].double())

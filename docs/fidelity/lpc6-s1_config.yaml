@@ -102,7 +102,7 @@ eval:
   graph: sample
   background: true
 transport:
-  listen: tcp/127.0.0.1:7551
+  listen: tcp/127.0.0.1:7552
   connect: null
   user: null
   password: null
@@ -110,7 +110,7 @@ transport:
   tls: {}
   connect_deadline_s: 60.0
 metrics:
-  port: 9151
+  port: 9152
 checkpoint:
   every_s: 300.0
   keep_q_buffer: true

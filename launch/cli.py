@@ -6,6 +6,7 @@ import argparse
 import json
 import logging
 import sys
+from pathlib import Path
 
 import yaml
 
@@ -282,12 +283,17 @@ def cmd_compare(args) -> int:
 
     groups = {"ours": list(args.run_dirs)} if args.run_dirs else {}
     for item in args.group or []:
-        label, sep, dirs = item.partition("=")
+        # the last '=' splits: labels often name a setting ("p=-1, seed 2"), paths rarely do
+        label, sep, dirs = item.rpartition("=")
         if not sep or not label or not dirs:
             raise ValueError(f"--group {item!r}: expected LABEL=DIR[,DIR...]")
         groups[label] = dirs.split(",")
     if not groups:
         raise ValueError("compare: give run directories or --group LABEL=DIR[,DIR...]")
+    for label, dirs in groups.items():
+        missing = [d for d in dirs if not (Path(d) / "metrics.jsonl").is_file()]
+        if missing:
+            raise ValueError(f"compare: group {label!r}: no metrics.jsonl in {', '.join(missing)}")
     print(
         compare(
             groups,

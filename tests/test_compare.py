@@ -88,3 +88,18 @@ def test_the_committed_paper_curves_give_the_papers_plateau_exits():
     assert len(runs) == 4  # seeds 1 and 2 are one run filed twice
     exits = sorted(round(first_above(c, 10), -3) for c in runs.values())
     assert exits == [111_000, 149_000, 287_000, 289_000]
+
+
+def test_compare_group_labels_may_hold_an_equals_sign_and_missing_runs_are_named(tmp_path, capsys):
+    csv = tmp_path / "c.csv.gz"
+    _paper_csv(
+        csv, [("Predator_prey", "p=0_r=0", "ddfg", 1, 2000 * k, 3.0 * k) for k in range(1, 21)]
+    )
+    _run(tmp_path / "a", [(2000 * k, 2.0 * k) for k in range(1, 21)])
+    common = ["--paper", "p=0_r=0", "--curves", str(csv), "--out", str(tmp_path / "x.png")]
+    assert main(["compare", "--group", f"p=0, seed 1={tmp_path / 'a'}", *common]) == 0
+    assert "| p=0, seed 1 | 1 |" in capsys.readouterr().out
+    gone = tmp_path / "gone"
+    assert main(["compare", "--group", f"ours={tmp_path / 'a'},{gone}", *common]) == 2
+    err = capsys.readouterr().err
+    assert "group 'ours'" in err and str(gone) in err, err

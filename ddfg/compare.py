@@ -84,6 +84,9 @@ def first_above(curve: Curve, threshold: float) -> int | None:
 def run_curve(run_dir: str | Path) -> Curve:
     from ddfg.plot import eval_points
 
+    # a clear error for `ddfg compare` / `ddfg report` and the API alike, not a traceback
+    if not (Path(run_dir) / "metrics.jsonl").is_file():
+        raise ValueError(f"{run_dir}: no metrics.jsonl (not a run directory)")
     steps, _, rets = eval_points(run_dir)
     return list(zip(steps, rets))
 

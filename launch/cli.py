@@ -26,8 +26,6 @@ def _run_config(args, check=None) -> C.Config:
     cfg = C.load_config(args.config, args.overrides)
     resume = bool(getattr(args, "resume", False))
     if getattr(args, "auto_resume", False) and cfg.run.dir is not None:
-        from pathlib import Path
-
         resume = (Path(cfg.run.dir) / "config.yaml").exists()
     if resume:
         if cfg.run.dir is None:
@@ -290,10 +288,6 @@ def cmd_compare(args) -> int:
         groups[label] = dirs.split(",")
     if not groups:
         raise ValueError("compare: give run directories or --group LABEL=DIR[,DIR...]")
-    for label, dirs in groups.items():
-        missing = [d for d in dirs if not (Path(d) / "metrics.jsonl").is_file()]
-        if missing:
-            raise ValueError(f"compare: group {label!r}: no metrics.jsonl in {', '.join(missing)}")
     print(
         compare(
             groups,

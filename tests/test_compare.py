@@ -102,4 +102,4 @@ def test_compare_group_labels_may_hold_an_equals_sign_and_missing_runs_are_named
     gone = tmp_path / "gone"
     assert main(["compare", "--group", f"ours={tmp_path / 'a'},{gone}", *common]) == 2
     err = capsys.readouterr().err
-    assert "group 'ours'" in err and str(gone) in err, err
+    assert str(gone) in err and "no metrics.jsonl" in err, err

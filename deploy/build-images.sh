@@ -10,6 +10,7 @@
 #   4. ddfg-prometheus:bookworm from deploy/prometheus/Dockerfile (Debian's prometheus).
 #
 #   deploy/build-images.sh [--no-prometheus]
+#   deploy/build-images.sh --print-context   # the paths step 3 sends, one a line; builds nothing
 # Env: DDFG_IMAGE, PROMETHEUS_IMAGE, BASE_IMAGE, PY (the python whose pip downloads), DOCKER.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +23,16 @@ WHEELHOUSE=deploy/wheelhouse
 PY=${PY:-python3}
 PROMETHEUS=1
 [[ "${1:-}" == "--no-prometheus" ]] && PROMETHEUS=0
+
+# The build context of step 3: every path deploy/Dockerfile copies, nothing else (no .venv,
+# runs/, .git). tests/test_deploy_images.py checks it against the Dockerfile's COPY lines.
+context=(pyproject.toml ddfg protocol actors learner launch deploy/configs deploy/Dockerfile
+         "$WHEELHOUSE")
+[[ -f README.md ]] && context+=(README.md)
+if [[ "${1:-}" == "--print-context" ]]; then
+    printf '%s\n' "${context[@]}"
+    exit 0
+fi
 
 log() { printf '[build-images] %s\n' "$*" >&2; }
 secs() { echo $(( $(date +%s) - $1 ))s; }
@@ -65,11 +76,9 @@ log "torch wheel: $(cd "$WHEELHOUSE" && ls torch-*.whl)"
 
 # 3. the ddfg image: send only what the Dockerfile copies
 t0=$(date +%s)
-files=(pyproject.toml ddfg protocol actors learner deploy/configs deploy/Dockerfile "$WHEELHOUSE")
-[[ -f README.md ]] && files+=(README.md)
-log "docker build $DDFG_IMAGE (--network none; context: ${files[*]})"
+log "docker build $DDFG_IMAGE (--network none; context: ${context[*]})"
 build_log=${TMPDIR:-/tmp}/ddfg-image-build.log
-if ! tar -c --exclude=__pycache__ --exclude='*.pyc' "${files[@]}" \
+if ! tar -c --exclude=__pycache__ --exclude='*.pyc' "${context[@]}" \
     | $DOCKER build --network none -f deploy/Dockerfile \
         --build-arg BASE_IMAGE="$BASE_IMAGE" --build-arg DEPS=wheelhouse \
         --build-arg WHEELHOUSE="$WHEELHOUSE" -t "$DDFG_IMAGE" - >"$build_log" 2>&1; then

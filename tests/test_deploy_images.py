@@ -145,3 +145,49 @@ def test_the_offline_path_is_kept():
 def test_instruction_parser_joins_continuations():
     instrs = _instructions("# c\nARG A=1\nRUN echo a \\\n    b\n\nFROM x AS y\n")
     assert instrs == [("ARG", "A=1"), ("RUN", "echo a \n    b"), ("FROM", "x AS y")]
+
+
+def _copy_sources(instrs, build_args: dict[str, str]) -> list[str]:
+    """Every source path a COPY takes from the build context (not --from a stage), with
+    ${ARG} replaced by the build argument (or the ARG's default)."""
+    args = {**_arg_defaults(instrs), **build_args}
+    out = []
+    for word, rest in instrs:
+        if word != "COPY" or rest.startswith("--from"):
+            continue
+        *sources, _dest = rest.split()
+        for src in sources:
+            src = re.sub(r"\$\{(\w+)\}", lambda m: args[m.group(1)], src)
+            out.append(src.rstrip("/"))
+    return out
+
+
+def test_the_offline_build_context_holds_every_path_the_dockerfile_copies():
+    """build-images.sh sends a context of named paths only; a package the Dockerfile copies
+    but the context lacks stops the build at that COPY (launch/ did, after it moved out of
+    ddfg/). Read the context the script itself prints, and every COPY source must be in it."""
+    printed = subprocess.run(
+        ["bash", str(ROOT / "deploy" / "build-images.sh"), "--print-context"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert printed, "build-images.sh --print-context printed nothing"
+    script = (ROOT / "deploy" / "build-images.sh").read_text()
+    wheelhouse = re.search(r"^WHEELHOUSE=(\S+)$", script, re.M).group(1)
+    sources = _copy_sources(_instructions(DOCKERFILE.read_text()), {"WHEELHOUSE": wheelhouse})
+    assert "launch" in sources and wheelhouse in sources, sources
+
+    def sent(src: str) -> bool:
+        return any(src == p or src.startswith(p + "/") for p in printed)
+
+    for src in sources:
+        if any(c in src for c in "*?["):  # a glob (README.m[d]): optional, but what it
+            matches = [p.relative_to(ROOT).as_posix() for p in ROOT.glob(src)]  # finds is sent
+            assert all(sent(m) for m in matches), (src, matches, printed)
+        else:
+            assert sent(src), f"the Dockerfile copies {src}, the build context lacks it: {printed}"
+    # and what is sent exists in a fresh clone (the wheelhouse is made by the script first)
+    for p in printed:
+        assert p == wheelhouse or (ROOT / p).exists(), p

@@ -350,12 +350,15 @@ class ActorService:
         self.transport.put(keys.stats(self.run, self.actor_id), encode(msg), block=False)
 
 
-def run_actor(cfg: C.Config, actor_id: int, incarnation: int | None = None) -> None:
-    """Entry point of an actor process."""
+def run_actor(
+    cfg: C.Config,
+    actor_id: int,
+    incarnation: int | None = None,
+    stop: threading.Event | None = None,
+) -> None:
+    """Serve one actor until ``stop`` is set (the launcher sets it on SIGTERM/SIGINT)."""
     torch.set_num_threads(1)
-    from ddfg.lifecycle import stop_on_signals
-
-    stop = stop_on_signals()
+    stop = stop if stop is not None else threading.Event()
     if incarnation is None:
         # a restarted container gets a later incarnation: its sequence numbers start anew
         incarnation = int(time.time() * 1000) % (2**31) + os.getpid() % 1000

@@ -13,8 +13,8 @@ import time
 import numpy as np
 import torch
 
-from ddfg import _maxplus_kernel
-from ddfg.maxplus import FactorGraph, max_plus
+from ddfg.method import _maxplus_kernel
+from ddfg.method.maxplus import FactorGraph, max_plus
 
 N, A, F, ITERATIONS = 9, 6, 25, 4
 

@@ -68,9 +68,9 @@ def staged_act(pol, obs, state, avail, alive, prev, hidden, gen, eps: float) -> 
     """``DDFGPolicy.act`` (sampled graph) re-traced stage by stage with the same calls;
     returns each stage's wall time in ms for this one pass."""
     from ddfg.algos.base import epsilon_greedy
-    from ddfg.factors import build_factors, group
-    from ddfg.graph_policy import sample_factor_graph, set_log_prob
-    from ddfg.maxplus import max_plus
+    from ddfg.method.factors import build_factors, group
+    from ddfg.method.graph_policy import sample_factor_graph, set_log_prob
+    from ddfg.method.maxplus import max_plus
 
     clock = time.perf_counter
     out = {}

@@ -74,7 +74,7 @@ def timed_learner_main(cfg_dict: dict, resume: bool, progress=None) -> None:
     import torch
 
     from ddfg import config as C
-    from ddfg.lifecycle import check_ports, stop_on_signals
+    from launch.lifecycle import check_ports, stop_on_signals
     from launch.processes import _quiet_logging
     from learner.service import LearnerService, learner_transport
 
@@ -120,7 +120,7 @@ def timed_actor_main(cfg_dict: dict, actor_id: int, incarnation: int) -> None:
 
     from actors.service import ActorService, actor_transport
     from ddfg import config as C
-    from ddfg.lifecycle import stop_on_signals
+    from launch.lifecycle import stop_on_signals
     from launch.processes import _quiet_logging
 
     class TimedActor(ActorService):

@@ -114,8 +114,8 @@ def staged_update(algo, batch) -> dict[str, float]:
     from torch import nn
 
     from ddfg.algos.ops import masked_mean, prev_actions, td_loss
-    from ddfg.factors import build_factors, factor_v, group
-    from ddfg.maxplus import max_plus
+    from ddfg.method.factors import build_factors, factor_v, group
+    from ddfg.method.maxplus import max_plus
 
     a, net = algo.cfg.algo, algo.net
     marks = [time.perf_counter()]
@@ -184,7 +184,7 @@ def graph_prep(algo, batch) -> None:
     import torch
 
     from ddfg.algos.ops import gae, masked_mean, prev_actions
-    from ddfg.factors import build_factors, factor_v, group
+    from ddfg.method.factors import build_factors, factor_v, group
 
     a, net = algo.cfg.algo, algo.net
     obs, actions, B, T1, N, G, adj, avail = _unpack(batch)

@@ -54,7 +54,7 @@ def _fail(e: Exception) -> int:
 
 
 def _check_learner_ports(cfg: C.Config) -> None:
-    from ddfg.lifecycle import check_metrics_port, check_ports
+    from launch.lifecycle import check_metrics_port, check_ports
 
     # local mode serves /metrics too, but listens on no transport endpoint
     (check_metrics_port if cfg.run.mode == "local" else check_ports)(cfg)
@@ -69,7 +69,7 @@ def cmd_train(args) -> int:
     try:
         return _train(cfg, args)
     finally:
-        from ddfg.progress import run_summary
+        from launch.progress import run_summary
 
         print(run_summary(cfg.run.dir), file=sys.stderr, flush=True)
 
@@ -102,16 +102,15 @@ def _train(cfg: C.Config, args) -> int:
 
 
 def cmd_learner(args) -> int:
-    from ddfg.lifecycle import check_ports
+    from launch.lifecycle import check_ports, set_title, stop_on_signals
     from learner.service import run_learner
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg = _run_config(args, check=check_ports)
-    from ddfg.lifecycle import set_title
-
     set_title("learner", cfg.run.id)
+    stop = stop_on_signals()
     try:
-        res = run_learner(cfg, resume=args.resume)
+        res = run_learner(cfg, resume=args.resume, stop=stop)
     except OSError as e:  # TransportError (cannot listen), metrics port taken meanwhile
         return _fail(e)
     print(json.dumps(res, sort_keys=True))
@@ -134,11 +133,11 @@ def cmd_actor(args) -> int:
     if actor_id is None:
         actor_id = _actor_id_from_host()
     cfg.run.progress = False
-    from ddfg.lifecycle import set_title
+    from launch.lifecycle import set_title, stop_on_signals
 
     set_title("actor", cfg.run.id, actor_id)
     try:
-        run_actor(cfg, actor_id)
+        run_actor(cfg, actor_id, stop=stop_on_signals())
     except OSError as e:  # TransportError (unreachable), TimeoutError (no learner's weights)
         return _fail(e)
     return 0
@@ -156,7 +155,7 @@ def cmd_router(args) -> int:
     import signal
     import threading
 
-    from ddfg.lifecycle import check_port_free
+    from launch.lifecycle import check_port_free
     from protocol.transport import TransportError, ZenohTransport
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -206,8 +205,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from ddfg.analysis.render import draw, record_episode
     from ddfg.envs.registry import make_batch_env
-    from ddfg.render import draw, record_episode
     from learner import checkpoint as ckpt
 
     _, cfg, algo = ckpt.load_algo(args.checkpoint)
@@ -228,7 +227,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from ddfg.plot import plot_runs
+    from ddfg.analysis.plot import plot_runs
 
     out = args.out or f"{args.run_dirs[0]}/learning_curve.png"
     print(plot_runs(args.run_dirs, out))
@@ -267,8 +266,8 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from ddfg.compare import PAPER_CURVES
-    from ddfg.report import report
+    from ddfg.analysis.compare import PAPER_CURVES
+    from ddfg.analysis.report import report
 
     md = report(args.run_dirs, args.out, max_steps=args.max_steps, path=args.curves or PAPER_CURVES)
     print(md, end="")
@@ -277,7 +276,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from ddfg.compare import PAPER_CURVES, compare
+    from ddfg.analysis.compare import PAPER_CURVES, compare
 
     groups = {"ours": list(args.run_dirs)} if args.run_dirs else {}
     for item in args.group or []:

@@ -4,7 +4,7 @@ loopback) and ``run.mode=ray``. All wiring between the service's processes lives
 Processes start with ``spawn`` (a Zenoh session does not survive ``fork``) and open their
 sessions in the final process. Each child is titled ``ddfg learner run=ID`` /
 ``ddfg actor K run=ID`` and dies with the launcher however the launcher died
-(``ddfg.lifecycle``). A dead actor is restarted with exponential backoff and a new
+(``launch.lifecycle``). A dead actor is restarted with exponential backoff and a new
 incarnation; a learner killed by a signal (SIGKILL, the OOM killer) is restarted from its
 latest checkpoint, with backoff, up to ``run.learner_restarts`` times, while the actors
 pause (as under compose); a learner that fails by itself (a bad config, a port in use) is
@@ -12,7 +12,7 @@ not. The learner ending (step budget) or Ctrl-C stops everything, and every chil
 joined or killed before we return, so no process or port outlives the run. Children start
 with SIGINT/SIGTERM blocked and unblock them once their handlers are in place, so a Ctrl-C
 during start-up still ends in a clean stop (and a checkpoint). The learner reports its
-progress through a queue to the launcher's progress line (``ddfg.progress``).
+progress through a queue to the launcher's progress line (``launch.progress``).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 
 from ddfg import config as C
-from ddfg import lifecycle
+from launch import lifecycle
 
 log = logging.getLogger("ddfg.launch")  # the logger name users filter on
 
@@ -40,7 +40,10 @@ def _learner_main(
 
     _quiet_logging()
     try:
-        run_learner(C.from_dict(cfg_dict), resume=resume, progress=progress)
+        cfg = C.from_dict(cfg_dict)
+        stop = lifecycle.stop_on_signals()  # SIGTERM/SIGINT: a clean stop, checkpoint kept
+        lifecycle.check_ports(cfg)
+        run_learner(cfg, resume=resume, progress=progress, stop=stop)
     except (ValueError, OSError) as e:  # a config, checkpoint or port the learner refuses:
         print(f"ddfg: error: learner: {e}", file=sys.stderr, flush=True)  # one line, once
         sys.exit(1)
@@ -52,7 +55,7 @@ def _actor_main(cfg_dict: dict, actor_id: int, incarnation: int) -> None:
     _quiet_logging()
     cfg = C.from_dict(cfg_dict)
     cfg.run.progress = False
-    run_actor(cfg, actor_id, incarnation)
+    run_actor(cfg, actor_id, incarnation, stop=lifecycle.stop_on_signals())
 
 
 def _child_main(
@@ -307,7 +310,7 @@ def progress_line(cfg: C.Config, initial: int = 0, actors: int | None = None):
     """The launcher's progress line for ``cfg`` (None with ``run.progress=false``)."""
     if not cfg.run.progress:
         return None
-    from ddfg.progress import ProgressLine
+    from launch.progress import ProgressLine
 
     actors = cfg.run.num_actors if actors is None else actors
     return ProgressLine(

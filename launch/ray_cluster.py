@@ -74,7 +74,7 @@ import threading
 import time
 
 from ddfg import config as C
-from ddfg.lifecycle import check_port_free
+from launch.lifecycle import check_port_free
 from launch.processes import actor_config
 
 log = logging.getLogger("launch.ray_cluster")
@@ -200,10 +200,10 @@ def _actor_entry(cfg_dict: dict, actor_id: int) -> None:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     cfg = C.from_dict(cfg_dict)
     cfg.run.progress = False
-    from ddfg.lifecycle import set_title
+    from launch.lifecycle import set_title, stop_on_signals
 
     set_title("actor", cfg.run.id, actor_id)  # (Ray's own title names only the class)
-    run_actor(cfg, actor_id, None)  # None: a new incarnation from the clock and pid
+    run_actor(cfg, actor_id, None, stop=stop_on_signals())  # None: incarnation from clock, pid
 
 
 class DDFGActor:
@@ -383,7 +383,7 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
     Returns 0 when the step budget was reached, 130 when stopped by SIGINT/SIGTERM."""
     import torch
 
-    from ddfg.lifecycle import set_title, start_reaper
+    from launch.lifecycle import set_title, start_reaper
     from launch.processes import close_line, initial_env_steps, progress_line
     from learner.service import LearnerService, learner_transport
 

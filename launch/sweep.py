@@ -9,7 +9,7 @@ A sweep file names the axes of the grid and the seeds::
       algo: {ddfg: [algo.name=ddfg], vdn: [algo.name=vdn]}
       penalty: {p1: [env.penalty=-1]}
       rules:                     # a label may bring its own config file (instead of the
-        codes: {config: ../experiments/codes-rules.yaml, overrides: []}   # sweep's)
+        codes: {config: ../recipes/codes-rules.yaml, overrides: []}   # sweep's)
     seeds: [0, 1]
     max_parallel: 2              # runs at once on this machine (--max-parallel overrides)
 

@@ -209,7 +209,7 @@ class LearnerLoop:
         finally:
             self.log.close()
             try:
-                from ddfg.plot import plot_runs
+                from ddfg.analysis.plot import plot_runs
 
                 plot_runs([self.run_dir], self.run_dir / "learning_curve.png")
             except Exception as e:  # a plot must never lose a finished run

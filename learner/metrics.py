@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, start_http_server
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+if TYPE_CHECKING:
+    from ddfg import config as C
 
 
 class LearnerMetrics:
@@ -73,3 +78,12 @@ class ActorCollector:
         yield eps
         yield last
         yield count
+
+
+def metrics_addr(cfg: C.Config) -> str:
+    """Where the learner's /metrics listens: loopback unless the learner listens beyond it
+    (local mode listens nowhere)."""
+    if cfg.run.mode == "local":
+        return "127.0.0.1"
+    listen = cfg.transport.listen or ""
+    return "127.0.0.1" if ("127.0.0.1" in listen or "localhost" in listen) else "0.0.0.0"

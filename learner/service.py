@@ -22,10 +22,9 @@ from collections.abc import Callable
 import numpy as np
 
 from ddfg import config as C
-from ddfg.lifecycle import check_ports, metrics_addr
 from learner.ingest import QUEUE_FULL
 from learner.loop import LearnerLoop
-from learner.metrics import LearnerMetrics
+from learner.metrics import LearnerMetrics, metrics_addr
 from protocol import Control, Status, encode, keys
 from protocol.errors import TOO_LARGE
 from protocol.transport import ZenohTransport
@@ -258,17 +257,19 @@ class LearnerService:
 
 
 def run_learner(
-    cfg: C.Config, *, resume: bool, progress: Callable[[dict], None] | None = None
+    cfg: C.Config,
+    *,
+    resume: bool,
+    progress: Callable[[dict], None] | None = None,
+    stop: threading.Event | None = None,
 ) -> dict:
-    """Entry point of a learner process: SIGTERM/SIGINT stop it cleanly (checkpoint kept)."""
+    """Serve the learner until done or ``stop`` is set (the launcher sets it on SIGTERM/SIGINT:
+    a clean stop, checkpoint kept)."""
     import torch
 
     # oversubscribed OpenMP threads spin against the actors' cores: use what the run says
     torch.set_num_threads(cfg.run.torch_threads)
-    from ddfg.lifecycle import stop_on_signals
-
-    stop = stop_on_signals()
-    check_ports(cfg)
+    stop = stop if stop is not None else threading.Event()
     with learner_transport(cfg) as transport:
         svc = LearnerService(
             cfg,

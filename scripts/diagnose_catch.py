@@ -36,7 +36,7 @@ CATCH = 5
 def by_order(f, b: int, actions: torch.Tensor) -> dict[str, torch.Tensor]:
     """Q_tot's parts at joint actions [J, N] of graph b: identity factors (order 1) and the
     sampled factors of each order, scaled as in Q_tot -> {"unary"|"d=K": [J]}."""
-    from ddfg.networks import FactorHeads
+    from ddfg.method.networks import FactorHeads
 
     out = {
         "unary": FactorHeads.at(

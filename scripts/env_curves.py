@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 from doc_sections import replace_section  # noqa: E402  (scripts/)
 
 from ddfg import config as C  # noqa: E402
-from ddfg.plot import plot_runs  # noqa: E402
+from ddfg.analysis.plot import plot_runs  # noqa: E402
 from ddfg.records import read_jsonl  # noqa: E402
 from launch.local import train_local  # noqa: E402
 

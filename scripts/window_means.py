@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ddfg.compare import load_paper, run_curve  # noqa: E402
+from ddfg.analysis.compare import load_paper, run_curve  # noqa: E402
 
 
 def window_mean(curve, lo: int, hi: int) -> float | None:

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from ddfg.compare import PAPER_CURVES, first_above, last_share_mean, load_paper
+from ddfg.analysis.compare import PAPER_CURVES, first_above, last_share_mean, load_paper
 from launch.cli import main
 
 

@@ -1,4 +1,4 @@
-"""Coordination-graph building blocks (ddfg.coordination) against brute force: the forest
+"""Coordination-graph building blocks (ddfg.method.coordination) against brute force: the forest
 dynamic program, the maximum spanning tree, the greedy matching, CASEC's variances."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from ddfg.coordination import (
+from ddfg.method.coordination import (
     edge_variance,
     edges_to_adjacency,
     forest_dp,

@@ -1,4 +1,4 @@
-"""Factor values (ddfg.factors) and the CP heads they are built from (ddfg.networks).
+"""Factor values (ddfg.method.factors) and the CP heads they are built from (ddfg.method.networks).
 
 The differentiable Q_tot (``Factors.value_at``), the per-factor split (``per_factor_at``), the
 dense max-plus graph (``Factors.graph``) and a brute-force formula written from the paper's
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import torch
 
-from ddfg.factors import build_factors, factor_v, merge_duplicates
-from ddfg.maxplus import FactorGraph, evaluate, max_plus
-from ddfg.networks import FactorHeads, ValueHeads, signed_root
+from ddfg.method.factors import build_factors, factor_v, merge_duplicates
+from ddfg.method.maxplus import FactorGraph, evaluate, max_plus
+from ddfg.method.networks import FactorHeads, ValueHeads, signed_root
 
 DT = torch.float64
 
@@ -411,7 +411,7 @@ def test_max_plus_exact_duplicated_copies_of_one_factor(seed, backend):
 def test_graph_tables_from_the_numba_pass_equal_dense_then_merge(rank, dtype):
     """Factors.graph builds order-2/3 tables and merges repeated sets in one numba pass:
     the same tables as FactorHeads.dense + merge_duplicates (torch), padding included."""
-    from ddfg.factors import first_of_set, group
+    from ddfg.method.factors import first_of_set, group
 
     torch.manual_seed(rank)
     G, N, A, M = 6, 5, 3, 9
@@ -453,7 +453,7 @@ def lstsq_residual(table: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("shape", [(2, 3), (4, 4), (2, 3, 2), (3, 3, 3)])
 @pytest.mark.parametrize("seed", range(4))
 def test_interaction_residual_is_the_least_squares_remainder(shape, seed):
-    from ddfg.factors import interaction_residual
+    from ddfg.method.factors import interaction_residual
 
     rng = np.random.default_rng(seed)
     table = rng.normal(size=shape)

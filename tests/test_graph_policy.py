@@ -1,4 +1,4 @@
-"""Tests of the quasi-multinomial graph policy (ddfg.graph_policy)."""
+"""Tests of the quasi-multinomial graph policy (ddfg.method.graph_policy)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import chisquare
 
-from ddfg.graph_policy import (
+from ddfg.method.graph_policy import (
     GraphPolicy,
     adjacency_from_groups,
     chained_set_log_prob,
@@ -279,7 +279,7 @@ def test_most_probable_sets_ties_go_to_first_enumerated_set():
 
 
 def test_most_probable_sets_chunks(monkeypatch):
-    import ddfg.graph_policy as gp
+    import ddfg.method.graph_policy as gp
 
     gen = torch.Generator().manual_seed(3)
     probs = torch.softmax(torch.randn(4, 8, 5, generator=gen), dim=1)
@@ -696,7 +696,7 @@ def test_graph_policy_pair_scores_start_at_zero_are_symmetric_and_learn():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_distinct_share_counts_the_sets_no_earlier_factor_holds(seed):
-    from ddfg.graph_policy import distinct_share
+    from ddfg.method.graph_policy import distinct_share
 
     rng = np.random.default_rng(seed)
     R, N, M = 5, 5, 6

@@ -1,4 +1,4 @@
-"""Max-plus (ddfg.maxplus): exactness on acyclic graphs, anytime, masks, padding, backends.
+"""Max-plus (ddfg.method.maxplus): exactness on acyclic graphs, anytime, masks, padding, backends.
 
 Graphs are built as plain numpy "specs" (unary [N, A], a list of (agents, table) factors,
 avail [N, A]) and compared with a brute-force enumeration of all joint actions.
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from ddfg import _maxplus_kernel
-from ddfg.maxplus import FactorGraph, evaluate, max_plus
+from ddfg.method import _maxplus_kernel
+from ddfg.method.maxplus import FactorGraph, evaluate, max_plus
 
 BACKENDS = ["torch", "numba"]
 

@@ -7,7 +7,7 @@ import itertools
 
 import torch
 
-from ddfg.maxplus import FactorGraph, evaluate, max_plus, max_plus_paper_code
+from ddfg.method.maxplus import FactorGraph, evaluate, max_plus, max_plus_paper_code
 
 
 def _pair_graph(avail=None):
@@ -62,7 +62,7 @@ def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
     from ddfg import config as C
     from ddfg.algos.ddfg import DDFGPolicy
     from ddfg.envs.registry import env_spec
-    from ddfg.graph_policy import sample_factor_graph
+    from ddfg.method.graph_policy import sample_factor_graph
 
     cfg = C.load_config(
         None,

@@ -1,11 +1,11 @@
-"""The agent RNN (ddfg.networks.AgentRNN): sequence and step modes agree, inputs are right."""
+"""The agent RNN (ddfg.method.networks.AgentRNN): sequence and step modes agree; right inputs."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from ddfg.networks import AgentRNN
+from ddfg.method.networks import AgentRNN
 
 B, T, N, O, A, H = 3, 7, 4, 5, 6, 16
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 import json
 
-from ddfg.progress import ProgressLine, fmt_duration, run_summary
+from launch.progress import ProgressLine, fmt_duration, run_summary
 
 
 def test_plain_lines_are_throttled_and_carry_the_learner_stats():

@@ -1,4 +1,4 @@
-"""ddfg.lifecycle's reaper: when its parent dies, it ends what the parent started, including
+"""launch.lifecycle's reaper: when its parent dies, it ends what the parent started, including
 processes those started after its last snapshot (a raylet spawning workers as its driver
 dies)."""
 
@@ -32,7 +32,7 @@ time.sleep(120)
 PARENT = """
 import os, subprocess, sys, time
 quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-code = "from ddfg.lifecycle import _reaper_main; "
+code = "from launch.lifecycle import _reaper_main; "
 code += f"_reaper_main({os.getpid()}, 'test', every_s=0.5, grace_s=1.0)"
 reaper = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, **quiet)
 child = subprocess.Popen([sys.executable, "-c", sys.argv[1], str(os.getpid()), sys.argv[2]],

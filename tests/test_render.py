@@ -12,8 +12,8 @@ from PIL import Image
 
 from ddfg import config as C
 from ddfg.algos import build
+from ddfg.analysis.render import draw, record_episode
 from ddfg.envs.registry import env_spec, make_batch_env
-from ddfg.render import draw, record_episode
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP
 

@@ -8,7 +8,7 @@ import json
 import pytest
 import yaml
 
-from ddfg.report import report, run_key
+from ddfg.analysis.report import report, run_key
 
 
 def fake_run(root, name, algo, penalty, values, every=2000, env="hopp"):

@@ -75,7 +75,7 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
     import subprocess
     import sys
 
-    from ddfg.lifecycle import descendants
+    from launch.lifecycle import descendants
     from tests.protocol.helpers import wait_until
 
     out = tmp_path / "runs"
@@ -117,7 +117,7 @@ def test_the_codes_rules_grid_trains_ddfg_from_the_codes_rules_config(tmp_path):
     # its DDFG label brings experiments/codes-rules.yaml (the recipe docs/fidelity.md
     # reports); the baselines start from the defaults on the same env rules
     sweep = load_sweep(C.CONFIG_DIR / "sweeps" / "hopp-small-codes-rules.yaml", tmp_path)
-    recipe = str(C.CONFIG_DIR / "experiments" / "codes-rules.yaml")
+    recipe = str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml")
     run = next(r for r in sweep.runs if r.name.startswith("ddfg-"))
     assert run.config is not None and run.config.endswith("codes-rules.yaml")
     cfg = C.load_config(run.config, run.overrides)

@@ -3,7 +3,7 @@ makes one.
 
 A family is one module in this package plus one YAML under ``deploy/configs/algos/``:
 its module is found by scanning the package (no import list to keep), and its settings
-dataclass (a subclass of ``ddfg.config.AlgoConfig``, the settings every family reads) is
+dataclass (a subclass of ``ddfg.settings.AlgoConfig``, the settings every family reads) is
 what ``cfg.algo`` becomes when ``algo.name`` picks it. Service code (actors, learner) only
 calls ``build`` and the ``Algorithm``/``Policy`` interfaces in ``ddfg.algos.base``; it
 never names an algorithm.
@@ -15,7 +15,7 @@ import importlib
 import pkgutil
 
 from ddfg.algos.base import Algorithm, Policy
-from ddfg.config import AlgoConfig
+from ddfg.settings import AlgoConfig
 
 _REGISTRY: dict[str, type[Algorithm]] = {}
 
@@ -23,7 +23,7 @@ _REGISTRY: dict[str, type[Algorithm]] = {}
 def register(name: str, settings: type[AlgoConfig] = AlgoConfig):
     """Class decorator: the family ``name`` with its settings dataclass."""
     if not (isinstance(settings, type) and issubclass(settings, AlgoConfig)):
-        raise TypeError(f"algorithm {name!r}: settings must subclass ddfg.config.AlgoConfig")
+        raise TypeError(f"algorithm {name!r}: settings must subclass ddfg.settings.AlgoConfig")
 
     def deco(cls):
         if name in _REGISTRY and _REGISTRY[name] is not cls:

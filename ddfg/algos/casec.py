@@ -24,7 +24,7 @@ from torch import Tensor
 from ddfg.algos import register
 from ddfg.algos.dcg import MaxPlusPairwisePolicy, PairwiseCG
 from ddfg.algos.settings import MaxPlusSettings
-from ddfg.coordination import edge_variance, pair_index, payoff_variance, top_edges
+from ddfg.method.coordination import edge_variance, pair_index, payoff_variance, top_edges
 
 
 def casec_edges(n_agents: int, fraction: float) -> int:

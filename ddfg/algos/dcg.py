@@ -27,10 +27,10 @@ from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, load_opt
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import greedy_where_bootstrapped, masked_mean, prev_actions
 from ddfg.algos.settings import MaxPlusSettings
-from ddfg.coordination import full_pairwise, pair_index
-from ddfg.factors import FactorGroup, Factors, build_factors, group
-from ddfg.maxplus import max_plus
-from ddfg.networks import AgentRNN, FactorHeads
+from ddfg.method.coordination import full_pairwise, pair_index
+from ddfg.method.factors import FactorGroup, Factors, build_factors, group
+from ddfg.method.maxplus import max_plus
+from ddfg.method.networks import AgentRNN, FactorHeads
 
 
 class PairwisePolicy(RecurrentPolicy):

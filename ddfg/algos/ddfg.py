@@ -37,9 +37,9 @@ from ddfg.algos.ops import (
     td_loss,
 )
 from ddfg.algos.settings import MaxPlusSettings
-from ddfg.coordination import full_pairwise
-from ddfg.factors import Factors, build_factors, factor_v, group
-from ddfg.graph_policy import (
+from ddfg.method.coordination import full_pairwise
+from ddfg.method.factors import Factors, build_factors, factor_v, group
+from ddfg.method.graph_policy import (
     GraphPolicy,
     distinct_share,
     draw_factor_graph,
@@ -52,8 +52,8 @@ from ddfg.graph_policy import (
     top_agents,
     uniform_probs,
 )
-from ddfg.maxplus import max_plus, max_plus_paper_code
-from ddfg.networks import AgentRNN, FactorHeads, ValueHeads
+from ddfg.method.maxplus import max_plus, max_plus_paper_code
+from ddfg.method.networks import AgentRNN, FactorHeads, ValueHeads
 from ddfg.schedule import linear
 
 

@@ -39,8 +39,8 @@ from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, epsilon_greedy, load_optimizer
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_mean, prev_actions
-from ddfg.config import AlgoConfig
-from ddfg.networks import AgentRNN
+from ddfg.method.networks import AgentRNN
+from ddfg.settings import AlgoConfig
 
 MASKED_LOGIT = -1e9  # unavailable actions: softmax weight exactly 0, never an argmax
 

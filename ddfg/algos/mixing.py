@@ -33,9 +33,9 @@ from ddfg.algos.base import (
 )
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import masked_argmax, masked_mean, pick, prev_actions
-from ddfg.config import AlgoConfig
-from ddfg.mixers import FeedForwardMixer, QMixer
-from ddfg.networks import AgentRNN, FactorHeads
+from ddfg.method.mixers import FeedForwardMixer, QMixer
+from ddfg.method.networks import AgentRNN, FactorHeads
+from ddfg.settings import AlgoConfig
 
 
 @dataclass

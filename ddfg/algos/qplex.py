@@ -21,7 +21,7 @@ from torch import Tensor, nn
 from ddfg.algos import register
 from ddfg.algos.mixing import MixerSettings, MixingAlgorithm, Step
 from ddfg.algos.ops import masked_max, pick
-from ddfg.mixers import QPlexMixer
+from ddfg.method.mixers import QPlexMixer
 
 
 @dataclass

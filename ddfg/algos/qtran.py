@@ -23,7 +23,7 @@ from torch import nn
 from ddfg.algos import register
 from ddfg.algos.mixing import MixerSettings, MixingAlgorithm, Step
 from ddfg.algos.ops import masked_mean, pick
-from ddfg.mixers import QTranJointQ, QTranJointV
+from ddfg.method.mixers import QTranJointQ, QTranJointV
 
 
 class QTranNets(nn.Module):

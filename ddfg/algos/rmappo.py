@@ -26,8 +26,8 @@ from ddfg.algos import register
 from ddfg.algos.base import Algorithm, RecurrentPolicy, load_optimizer
 from ddfg.algos.batch import Batch
 from ddfg.algos.ops import gae, masked_mean, prev_actions
-from ddfg.config import AlgoConfig
-from ddfg.networks import AgentRNN
+from ddfg.method.networks import AgentRNN
+from ddfg.settings import AlgoConfig
 
 
 @dataclass

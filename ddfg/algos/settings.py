@@ -1,6 +1,6 @@
 """Settings that several coordination-graph families share (the YAML keys under ``algo``).
 
-Each family's own settings subclass one of these, or ``ddfg.config.AlgoConfig`` directly,
+Each family's own settings subclass one of these, or ``ddfg.settings.AlgoConfig`` directly,
 in the family's module.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ddfg.config import AlgoConfig
+from ddfg.settings import AlgoConfig
 
 
 @dataclass

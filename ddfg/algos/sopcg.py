@@ -8,7 +8,7 @@ graph, or ``matching``, a greedy maximal matching of N//2 pairs. The coordinator
 objective is G = argmax_G max_u Q(u; G); an edge's weight is its best payoff over the
 available action pairs, max_{u_i, u_j} f^ij(u_i, u_j), the most the edge can add to the
 joint value, so the tree maximises the sum of these bounds. The joint action is then solved
-exactly by dynamic programming on the chosen forest (``ddfg.coordination.forest_dp``).
+exactly by dynamic programming on the chosen forest (``ddfg.method.coordination.forest_dp``).
 The graph goes to replay with the episode (M = N-1 or N//2 columns) and the Q target uses
 the stored next-step graph (double Q: online DP, target net scores).
 """
@@ -24,14 +24,14 @@ from torch import Tensor
 from ddfg.algos import register
 from ddfg.algos.dcg import PairwiseCG, PairwisePolicy
 from ddfg.algos.settings import CoordinationSettings
-from ddfg.coordination import (
+from ddfg.method.coordination import (
     edges_to_adjacency,
     forest_dp,
     greedy_matching,
     max_pair_payoff,
     max_spanning_tree,
 )
-from ddfg.factors import Factors
+from ddfg.method.factors import Factors
 
 
 class SOPCGPolicy(PairwisePolicy):

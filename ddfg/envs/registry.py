@@ -2,7 +2,7 @@
 
 Each entry is ``(factory, settings)``: ``factory(env_cfg, n_envs, seed)`` returns a batch
 env (a ``ddfg.envs.base.BatchEnv``, the contract every env implements) and ``settings`` is
-the dataclass ``cfg.env`` is for that name (``ddfg.config.EnvConfig`` or a subclass with
+the dataclass ``cfg.env`` is for that name (``ddfg.settings.EnvConfig`` or a subclass with
 the env's own keys). For the adapter-based
 entries ``env.kwargs`` go to the env constructor, except ``env.kwargs.adapter`` (a
 mapping), which goes to ``BatchParallelEnv``: ``team_reward`` ("mean" | "sum") and
@@ -15,17 +15,13 @@ from __future__ import annotations
 import dataclasses
 import importlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
-from ddfg.config import EnvConfig
 from ddfg.envs.batch_hopp import BatchHOPredatorPrey
 from ddfg.envs.hopp import HOPPRules
 from ddfg.envs.matrix_game import BatchMatrixGame
 from ddfg.envs.pettingzoo_adapter import BatchParallelEnv, EnvAdapterError, load_factory
+from ddfg.settings import EnvConfig
 from ddfg.spec import EnvSpec
-
-if TYPE_CHECKING:
-    from ddfg import config as C
 
 
 @dataclass
@@ -49,7 +45,7 @@ class HOPPSettings(HOPPRules, EnvConfig):
             raise self.error(str(e)) from None
 
     def error(self, why: str):
-        from ddfg.config import ConfigError
+        from ddfg.settings import ConfigError
 
         return ConfigError(f"config key env.{why}")
 
@@ -305,5 +301,6 @@ def make_batch_env(env_cfg, n_envs: int, seed: int):
         raise ValueError(f"env {env_cfg.name!r}: bad env.kwargs: {e}") from None
 
 
-def env_spec(cfg: C.Config) -> EnvSpec:
+def env_spec(cfg) -> EnvSpec:
+    """The spec of ``cfg.env`` (``cfg``: a ``ddfg.config.Config``), from a one-copy batch env."""
     return EnvSpec.of(make_batch_env(cfg.env, 1, cfg.run.seed))

@@ -11,7 +11,7 @@ from ddfg import config as C
 from ddfg.algos import build
 from ddfg.algos.casec import casec_edges, sparsity_loss
 from ddfg.envs.registry import env_spec, make_batch_env
-from ddfg.networks import signed_root
+from ddfg.method.networks import signed_root
 from tests.algos.helpers import (
     TINY,
     losses_go_down,

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from ddfg import config as C
 from ddfg.algos.ops import prev_actions
-from ddfg.graph_policy import draw_factor_graph
+from ddfg.method.graph_policy import draw_factor_graph
 from ddfg.records import read_jsonl
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
@@ -173,7 +173,7 @@ def test_v_shared_rnn_lets_the_v_loss_train_the_rnn_and_the_default_does_not():
 def test_cp_root_off_gives_raw_products():
     """``algo.cp_root=false``: an order-k payoff is the plain product of its k slots (tiny
     at the start: about gain^k), where the rooted head keeps it on one output's scale."""
-    from ddfg.networks import FactorHeads
+    from ddfg.method.networks import FactorHeads
 
     torch.manual_seed(0)
     h = torch.randn(4, 6, 16)
@@ -340,7 +340,7 @@ def test_graph_update_trains_on_the_acted_on_steps_only(monkeypatch):
     step T), and their loss is the masked loss over the padded batch."""
     from ddfg.algos.ddfg import graph_loss
     from ddfg.algos.ops import masked_mean
-    from ddfg.graph_policy import factor_entropy, set_log_prob
+    from ddfg.method.graph_policy import factor_entropy, set_log_prob
 
     cfg = C.load_config(None, TINY_HOPP + ["algo.lr_graph=0.001", "algo.ppo_epochs=2"])
     torch.manual_seed(0)

@@ -10,7 +10,7 @@ import torch
 from ddfg import config as C
 from ddfg.algos.ddfg import factor_advantages, graph_loss, q_loss, v_loss
 from ddfg.algos.ops import masked_mean
-from ddfg.maxplus import evaluate
+from ddfg.method.maxplus import evaluate
 from tests.algos.helpers import HOPP3, tiny_batch
 
 LEARNED = [*HOPP3, "algo.graph_policy=learned", "algo.n_factors=3"]
@@ -128,7 +128,7 @@ def test_graph_loss_at_ratio_one_and_past_the_clip(setup):
     probs = algo.net.graph_probs(
         h.detach(), batch.state.reshape(B * T1, -1), batch.alive.reshape(B * T1, N)
     ).reshape(B, T1, N, M)
-    from ddfg.graph_policy import factor_entropy, set_log_prob
+    from ddfg.method.graph_policy import factor_entropy, set_log_prob
 
     logp = set_log_prob(
         probs.reshape(-1, N, M), batch.adjacency.reshape(-1, N, M), algo.net.max_order

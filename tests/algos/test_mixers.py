@@ -17,8 +17,8 @@ from ddfg.algos import build
 from ddfg.algos.ops import masked_argmax, prev_actions
 from ddfg.algos.qplex import QPLEX
 from ddfg.envs.registry import env_spec, make_batch_env
-from ddfg.factors import build_factors
-from ddfg.mixers import QMixer, QPlexMixer
+from ddfg.method.factors import build_factors
+from ddfg.method.mixers import QMixer, QPlexMixer
 from ddfg.records import read_jsonl
 from launch.local import train_local
 from tests.algos.helpers import TINY3, TRAIN, greedy_joint_action, matrix_game, random_batch

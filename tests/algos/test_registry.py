@@ -85,7 +85,7 @@ def test_a_toy_family_is_one_module_plus_one_yaml(toy_family, tmp_path):
 
 
 def test_settings_must_come_from_the_common_base():
-    with pytest.raises(TypeError, match="subclass ddfg.config.AlgoConfig"):
+    with pytest.raises(TypeError, match="subclass ddfg.settings.AlgoConfig"):
         algos.register("bad", settings=dict)
 
 

@@ -12,8 +12,8 @@ import torch
 
 from ddfg import config as C
 from ddfg.algos import build
-from ddfg.coordination import max_pair_payoff, max_spanning_tree, pair_index
 from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.method.coordination import max_pair_payoff, max_spanning_tree, pair_index
 from tests.algos.helpers import (
     TINY,
     losses_go_down,

@@ -8,8 +8,8 @@ import socket
 import pytest
 
 from ddfg import config as C
-from ddfg.lifecycle import check_port_free, check_ports
 from launch import processes as launch
+from launch.lifecycle import check_port_free, check_ports
 from launch.processes import ProcessLauncher
 from tests.service.helpers import endpoint, free_port
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ddfg.graph_policy import group_factors
-from ddfg.maxplus import FactorGraph
-from ddfg.networks import FactorHeads, ValueHeads
+from ddfg.method.graph_policy import group_factors
+from ddfg.method.maxplus import FactorGraph
+from ddfg.method.networks import FactorHeads, ValueHeads
 
 
 @dataclass
@@ -120,7 +120,7 @@ class Factors:
             numba = cp.device.type == "cpu" and cp.dtype in (torch.float32, torch.float64)
             if d in (2, 3) and numba:
                 # numba: tables and the merge of repeated sets in one pass, no temporaries
-                from ddfg._maxplus_kernel import dense_merged
+                from ddfg.method._maxplus_kernel import dense_merged
 
                 A = cp.shape[-1]
                 out = torch.empty(*g.valid.shape, *([A] * d), dtype=cp.dtype)
@@ -177,7 +177,7 @@ def merge_duplicates(
         return tables
     numba = tables.device.type == "cpu" and tables.dtype in (torch.float32, torch.float64)
     if not tables.requires_grad and numba:
-        from ddfg._maxplus_kernel import merge_rows
+        from ddfg.method._maxplus_kernel import merge_rows
 
         out = tables if inplace and tables.is_contiguous() else tables.contiguous().clone()
         merge_rows(out.view(G, F, -1).numpy(), first.contiguous().numpy())

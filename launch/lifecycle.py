@@ -26,8 +26,9 @@ import threading
 import time
 
 from ddfg import config as C
+from learner.metrics import metrics_addr
 
-log = logging.getLogger("ddfg.lifecycle")
+log = logging.getLogger("launch.lifecycle")
 
 PR_SET_PDEATHSIG = 1
 WATCH_EVERY_S = 0.5
@@ -220,7 +221,7 @@ def start_reaper(what: str, also_under: str | None = None):
     if not sys.platform.startswith("linux"):
         return None
     code = (
-        "from ddfg.lifecycle import _reaper_main; "
+        "from launch.lifecycle import _reaper_main; "
         f"_reaper_main({os.getpid()}, {what!r}, also_under={also_under!r})"
     )
     return subprocess.Popen(
@@ -275,15 +276,6 @@ def check_port_free(endpoint: str | None) -> None:
             f"transport.listen {endpoint}: port {port} is in use or not "
             f"bindable ({e.strerror}); choose another port"
         ) from None
-
-
-def metrics_addr(cfg: C.Config) -> str:
-    """Where the learner's /metrics listens: loopback unless the learner listens beyond it
-    (local mode listens nowhere)."""
-    if cfg.run.mode == "local":
-        return "127.0.0.1"
-    listen = cfg.transport.listen or ""
-    return "127.0.0.1" if ("127.0.0.1" in listen or "localhost" in listen) else "0.0.0.0"
 
 
 def check_ports(cfg: C.Config) -> None:

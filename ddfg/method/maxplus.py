@@ -7,7 +7,7 @@ iteration) and returns the masked argmax of the beliefs, optionally the best joi
 over the iterations ("anytime").
 
 Two backends share one arithmetic recipe, op for op in float32, so that they return identical
-actions: ``"torch"`` (this module, the reference) and ``"numba"`` (``ddfg._maxplus_kernel``).
+actions: ``"torch"`` (this module, the reference) and ``"numba"`` (``ddfg.method._maxplus_kernel``).
 Every sum whose order could differ between them (message means, belief sums, the anytime
 value) is written as an explicit sequential loop; maxima are exact in any order.
 
@@ -195,7 +195,7 @@ def _kernel():
     global _KERNEL
     if _KERNEL is False:
         try:
-            from ddfg import _maxplus_kernel
+            from ddfg.method import _maxplus_kernel
         except ImportError:
             _KERNEL = None
         else:

@@ -11,7 +11,7 @@ base: [run.total_env_steps=500000, env.penalty=-1, env.time_penalty=0, checkpoin
        env.catch_neighbourhood=4, env.mask_occupied=false]
 axes:
   algo:
-    ddfg: {config: ../experiments/codes-rules.yaml, overrides: [algo.name=ddfg]}
+    ddfg: {config: ../recipes/codes-rules.yaml, overrides: [algo.name=ddfg]}
     vdn: [algo.name=vdn]
     qmix: [algo.name=qmix]
     dcg: [algo.name=dcg]

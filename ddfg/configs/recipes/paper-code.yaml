@@ -1,6 +1,6 @@
 # The paper's released code as it trained HO-Predator-Prey, as settings (read from that code:
 # ../shared/reference-notes.md; the Q path is that of 914fbee, the commit behind the
-# published curves). Use: ddfg train --config deploy/configs/experiments/paper-code.yaml
+# published curves). Use: ddfg train --config deploy/configs/recipes/paper-code.yaml
 run:
   mode: local                # one env, stepped synchronously, training in between
   envs_per_actor: 1

@@ -2,7 +2,7 @@
 
 Runs are grouped by algorithm and HO-PP setting (``p=P_r=R``, from each run's
 config.yaml); each group's statistic is the paper's (the mean over seeds of each run's last
-5% of evaluations, ``ddfg.compare``), beside the paper's own runs of the same algorithm and
+5% of evaluations, ``ddfg.analysis.compare``), beside the paper's own runs of the same algorithm and
 setting at the same budget (its curves clipped to the group's shortest run). One markdown
 table for all settings and one PNG per setting: our mean and min-max band over seeds
 (solid), the paper's (dashed), one colour per algorithm.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import yaml
 
-from ddfg.compare import (
+from ddfg.analysis.compare import (
     PAPER_CURVES,
     Curve,
     _band,

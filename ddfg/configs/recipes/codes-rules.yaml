@@ -7,7 +7,7 @@
 # branched at 700k): 54.0 and 53.9 at 2M, the paper's 44.7 (docs/fidelity.md
 # §4.8); two seeds, the ones it was found on. From scratch on seed 2 it leaves the plateau
 # only at 674k, is at 6.4 at 979k and 49.0 at 2M (§4.9): the fixed 700k switch costs it the track.
-#   ddfg train --config deploy/configs/experiments/codes-rules.yaml run.seed=K
+#   ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K
 env:
   catch_neighbourhood: 4
   mask_occupied: false

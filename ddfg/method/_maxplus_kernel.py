@@ -1,4 +1,4 @@
-"""Compiled max-plus (numba, float32): the whole iteration loop of ``ddfg.maxplus.max_plus``.
+"""Compiled max-plus (numba, float32): the whole iteration loop of ``ddfg.method.maxplus.max_plus``.
 
 It repeats the torch reference's float32 operations in the same order (see that module), so
 both return the same actions. Factors of all orders share one flat layout per graph:
@@ -21,7 +21,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-NEG = np.float32(-1e9)  # as ddfg.maxplus.NEG: unavailable actions inside messages
+NEG = np.float32(-1e9)  # as ddfg.method.maxplus.NEG: unavailable actions inside messages
 _NEG_INF = np.float32(-np.inf)
 
 

@@ -12,10 +12,11 @@ from __future__ import annotations
 import csv
 import gzip
 import math
+from importlib.resources import files
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER_CURVES = ROOT / "data" / "paper_eval_curves.csv.gz"
+# every evaluation behind the paper's figures (its result files), shipped as package data
+PAPER_CURVES = Path(str(files("ddfg") / "data" / "paper_eval_curves.csv.gz"))
 THRESHOLDS = (10, 30, 40)
 
 Curve = list[tuple[int, float]]  # (env_steps, test return), ascending steps
@@ -82,7 +83,7 @@ def first_above(curve: Curve, threshold: float) -> int | None:
 
 
 def run_curve(run_dir: str | Path) -> Curve:
-    from ddfg.plot import eval_points
+    from ddfg.analysis.plot import eval_points
 
     # a clear error for `ddfg compare` / `ddfg report` and the API alike, not a traceback
     if not (Path(run_dir) / "metrics.jsonl").is_file():

@@ -1,0 +1,4 @@
+"""The method's parts, apart from the algorithm families that combine them: max-plus
+(``maxplus``, its numba kernel), factor graphs and their value heads (``factors``), the
+graph policy (``graph_policy``), agent networks (``networks``), fixed coordination graphs
+(``coordination``) and the mixing networks of the value-decomposition baselines (``mixers``)."""

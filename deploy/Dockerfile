@@ -60,16 +60,17 @@ ENV PATH=/opt/venv/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/
     OMP_NUM_THREADS=1 \
     MPLBACKEND=Agg
 WORKDIR /app
-# The source tree as the repository lays it out: ddfg/config.py finds its YAML layers in
-# deploy/configs next to the packages, so the project is installed editable from /app.
+# The source tree as the repository lays it out, installed editable from /app; the YAML
+# layers are package data (ddfg/configs), and deploy/configs links there as in a checkout,
+# so `--config deploy/configs/...` names the same files inside a container.
 COPY pyproject.toml README.m[d] /app/
 COPY ddfg /app/ddfg
 COPY protocol /app/protocol
 COPY actors /app/actors
 COPY learner /app/learner
 COPY launch /app/launch
-COPY deploy/configs /app/deploy/configs
-RUN pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
+RUN mkdir -p /app/deploy && ln -s ../ddfg/configs /app/deploy/configs \
+ && pip install --no-cache-dir --no-index --no-deps --no-build-isolation \
         --disable-pip-version-check -q -e /app \
  && python -m compileall -q /app/ddfg /app/protocol /app/actors /app/learner /app/launch \
  && ddfg --help >/dev/null

@@ -26,7 +26,7 @@ PROMETHEUS=1
 
 # The build context of step 3: every path deploy/Dockerfile copies, nothing else (no .venv,
 # runs/, .git). tests/test_deploy_images.py checks it against the Dockerfile's COPY lines.
-context=(pyproject.toml ddfg protocol actors learner launch deploy/configs deploy/Dockerfile
+context=(pyproject.toml ddfg protocol actors learner launch deploy/Dockerfile
          "$WHEELHOUSE")
 [[ -f README.md ]] && context+=(README.md)
 if [[ "${1:-}" == "--print-context" ]]; then

@@ -114,7 +114,7 @@ def test_sigterm_stops_the_sweep_and_its_runs_which_resume(tmp_path):
 
 
 def test_the_codes_rules_grid_trains_ddfg_from_the_codes_rules_config(tmp_path):
-    # its DDFG label brings experiments/codes-rules.yaml (the recipe docs/fidelity.md
+    # its DDFG label brings recipes/codes-rules.yaml (the recipe experiments/log.md
     # reports); the baselines start from the defaults on the same env rules
     sweep = load_sweep(C.CONFIG_DIR / "sweeps" / "hopp-small-codes-rules.yaml", tmp_path)
     recipe = str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml")

@@ -9,7 +9,7 @@ one CP-rank-1 factor over the team represents it and nothing smaller does.
 
 ``teams`` (instead of ``team``): several such teams at once, the reward the sum of theirs.
 Which agents form a team is structure a coordination graph has to find: e.g. 9 agents in
-3 teams of 3 (``deploy/configs/experiments/teams.yaml``), where a factor over a team's
+3 teams of 3 (``experiments/configs/teams.yaml``), where a factor over a team's
 exact 3 agents is what pays, and 25 random triples of 9 agents hold a given team's about
 a quarter of the time.
 Same batch interface as ``BatchHOPredatorPrey``.

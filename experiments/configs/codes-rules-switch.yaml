@@ -1,9 +1,10 @@
-# codes-rules.yaml with its late phase tied to the greedy return instead of a fixed 700k:
-# the bias stops and the pessimistic loss starts at the first evaluation from 700k on at
-# which the last 10 evaluations average >= 20 (docs/fidelity.md §4.12). On seeds 0 and 1
+# The recipe ddfg/configs/recipes/codes-rules.yaml with its late phase tied to the greedy
+# return instead of a fixed 700k: the bias stops and the pessimistic loss starts at the first
+# evaluation from 700k on at which the last 10 evaluations average >= 20
+# (experiments/log.md §4.12). On seeds 0 and 1
 # that is where codes-rules.yaml switched anyway (716k and 700k in their runs: 14.4 and 26.9
 # at 700k); seed 2 left the plateau only at 674k and was switched at 6.3 (§4.9).
-#   ddfg train --config deploy/configs/experiments/codes-rules-switch.yaml run.seed=K
+#   ddfg train --config experiments/configs/codes-rules-switch.yaml run.seed=K   (repo root)
 env:
   catch_neighbourhood: 4
   mask_occupied: false

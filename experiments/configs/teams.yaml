@@ -2,8 +2,8 @@
 # whose 3 agents all pick action 0 earns +5, one where only some do pays -10 per such agent,
 # a team that stays away (action 1) earns 0: the best joint action pays 15, the safe one 0.
 # Only a factor over a team's exact 3 agents represents its payoff; the uniform graph's 25
-# random triples hold a given team's about a quarter of the time (docs/fidelity.md §4.5).
-#   ddfg train --config deploy/configs/experiments/teams.yaml algo.graph_policy=learned
+# random triples hold a given team's about a quarter of the time (experiments/log.md §4.5).
+#   ddfg train --config experiments/configs/teams.yaml algo.graph_policy=learned   (repo root)
 run:
   mode: local
   total_env_steps: 40000

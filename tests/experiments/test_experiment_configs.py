@@ -1,34 +1,55 @@
-"""Every experiment config under deploy/configs/experiments/ is a valid `--config`: a
-renamed or mistyped key there is named before a user's run starts, not after."""
+"""Every exploratory arm under experiments/configs/ is a valid `--config`: a renamed or
+mistyped key there is named before a run starts, not after."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from ddfg import config as C
 
-EXPERIMENTS = sorted((Path(__file__).parents[1] / "deploy/configs/experiments").glob("*.yaml"))
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "experiments" / "configs"
+EXPERIMENTS = sorted(CONFIGS.glob("*.yaml"))
 
 
 def test_the_experiments_folder_is_found():
-    assert {p.name for p in EXPERIMENTS} >= {"paper-code.yaml", "codes-rules.yaml"}
+    assert {p.name for p in EXPERIMENTS} >= {"codes-rules-switch.yaml", "teams.yaml"}
 
 
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.name)
 def test_an_experiment_config_loads_and_sets_what_it_says(path):
     cfg = C.load_config(str(path), [])
-    if path.name == "codes-rules-switch.yaml":  # codes-rules.yaml, its late phase tied
-        rules = C.load_config(str(path.with_name("codes-rules.yaml")), [])
+    if path.name == "codes-rules-switch.yaml":  # the shipped recipe, its late phase tied
+        rules = C.load_config(str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml"), [])
         assert (cfg.algo.late_switch_return, cfg.algo.late_switch_evals) == (20.0, 10)
         same = {"late_switch_return": None, "late_switch_evals": 10}
         assert {**cfg.to_dict()["algo"], **same} == rules.to_dict()["algo"]
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
-    if path.name == "codes-rules.yaml":
-        assert (cfg.env.catch_neighbourhood, cfg.env.mask_occupied) == (4, False)
-        assert cfg.algo.explore_bias_std == 3.0
-        assert cfg.algo.td_over_anneal_start + cfg.algo.td_over_anneal_steps == 500_000
-        assert cfg.algo.explore_bias_anneal_start == 700_000
-        # pessimistic from when the bias stops: it keeps the late policy from reckless catching
-        assert (cfg.algo.td_over_late_weight, cfg.algo.td_over_late_start) == (3.0, 700_000)
+    if path.name == "teams.yaml":
+        assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3
+
+
+@pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.name)
+def test_the_header_command_names_this_file_from_the_repo_root(path):
+    """The usage line in each header is `ddfg train --config experiments/configs/NAME`."""
+    assert f"--config experiments/configs/{path.name}" in path.read_text()
+
+
+def test_train_takes_an_experiment_config_by_its_path_from_the_root(tmp_path):
+    """`ddfg train --config experiments/configs/teams.yaml` from the repo root (the path as
+    the headers and the log give it), a few hundred one-step episodes."""
+    args = [
+        "train", "--config", "experiments/configs/teams.yaml", "run.total_env_steps=64",
+        "run.progress=false", "metrics.port=0", "eval.every_env_steps=32",
+        f"run.dir={tmp_path / 'run'}",
+    ]  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, "-m", "launch.cli", *args],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert (tmp_path / "run" / "metrics.jsonl").exists()

@@ -1,7 +1,8 @@
 """What per-episode action-bias exploration does to a trained policy's catching: training
 episodes (epsilon 0.05) of a checkpoint's policy with ``algo.explore_bias_std=S``.
 
-    python scripts/bias_probe.py runs/X/checkpoints/latest.pt --std 0 1 3 10 [--prob 1.0]
+    python -m experiments.probes.bias_probe runs/X/checkpoints/latest.pt --std 0 1 3 10
+        [--prob 1.0]
 
 Prints per S: the mean share of the steps with catch available at which catch was taken,
 the share of episodes that take it at > 50% / > 80% of them, the capture steps and the
@@ -11,24 +12,15 @@ return per episode (64 episodes over 32 envs).
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg import config as C  # noqa: E402
-from ddfg.algos import build  # noqa: E402
-from ddfg.envs.hopp import CATCH  # noqa: E402
-from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
-from ddfg.rollout import ActorWorker  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
+from ddfg.envs.registry import make_batch_env
+from ddfg.rollout import ActorWorker
+from experiments.probes.common import CATCH, collect, load_algo
 
 
-def probe(cfg, weights, std: float, prob: float, episodes: int = 64) -> str:
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(weights)
+def probe(cfg, algo, std: float, prob: float, episodes: int = 64) -> str:
     w = ActorWorker(
         make_batch_env(cfg.env, 32, 5),
         algo.make_policy(),
@@ -37,9 +29,7 @@ def probe(cfg, weights, std: float, prob: float, episodes: int = 64) -> str:
         explore_bias=std,
         explore_bias_prob=prob,
     )
-    eps = []
-    while len(eps) < episodes:
-        eps += w.step()
+    eps = collect(w, episodes)
     share, caps = [], 0
     for e in eps:
         T = e.env_steps
@@ -54,21 +44,20 @@ def probe(cfg, weights, std: float, prob: float, episodes: int = 64) -> str:
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint")
     ap.add_argument("--std", type=float, nargs="+", default=[0.0, 1.0, 3.0, 10.0])
     ap.add_argument("--prob", type=float, default=1.0)
-    args = ap.parse_args()
-    state = ckpt.load(args.checkpoint)
-    cfg = C.from_dict(C.with_defaults(state["config"]))
+    args = ap.parse_args(argv)
+    _, cfg, algo = load_algo(args.checkpoint)
     print(
         "| bias std | catch share where available | episodes > 50% | > 80% "
         "| capture steps / episode | return / episode |"
     )
     print("|---|---|---|---|---|---|")
     for std in args.std:
-        print(probe(cfg, state["learner"]["algo"], std, args.prob))
+        print(probe(cfg, algo, std, args.prob))
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 each agent takes catch with probability P whenever it is available, otherwise a uniformly
 random available move (or stay). P = 1/6-ish is what epsilon-greedy exploration does.
 
-    python scripts/catch_persistence.py [key=value ...] [--episodes 200] [--p 0.17 0.5 1.0]
+    python -m experiments.probes.catch_persistence [key=value ...] [--episodes 200]
+        [--p 0.17 0.5 1.0]
 
 The key=value arguments are env settings (e.g. env.catch_neighbourhood=4
 env.mask_occupied=false, the released code's rules). Prints a markdown table: per P,
@@ -12,18 +13,12 @@ captures, failed catches (penalised prey-steps) and the return per episode at p 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from catch_stats import split_reward  # noqa: E402
-
-from ddfg import config as C  # noqa: E402
-from ddfg.envs.hopp import CATCH  # noqa: E402
-from ddfg.envs.registry import make_batch_env  # noqa: E402
+from ddfg import config as C
+from ddfg.envs.registry import make_batch_env
+from experiments.probes.common import CATCH, split_reward
 
 
 def play(env_cfg, p_catch: float, episodes: int, seed: int = 0) -> dict[str, float]:
@@ -58,12 +53,12 @@ def play(env_cfg, p_catch: float, episodes: int, seed: int = 0) -> dict[str, flo
     return {"captures": caps / n, "failed": fails / n, "return": ret / n}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--p", type=float, nargs="+", default=[1 / 6, 0.5, 1.0])
     ap.add_argument("settings", nargs="*")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     cfg = C.load_config(None, ["env.penalty=-1", "env.time_penalty=0", *args.settings])
     print(f"env: {' '.join(args.settings) or 'defaults'}, {args.episodes} episodes per row")
     print(

@@ -3,7 +3,7 @@ prey has >= n_catchers agents able to catch it, compare Q_tot of the greedy join
 with Q_tot of the same joint action but those agents catching (a joint catch that would
 succeed), under the sampled graph and under the full order-Dmax graph over those agents.
 
-    python scripts/diagnose_catch.py runs/X/checkpoints/latest.pt [--episodes 10]
+    python -m experiments.probes.diagnose_catch runs/X/checkpoints/latest.pt [--episodes 10]
 
 Prints, over such steps: how often the greedy action already catches, how often Q_tot
 prefers the joint catch (sampled graph), how often a factor holds all the catchers, and
@@ -12,25 +12,12 @@ the mean Q_tot gap (joint catch - greedy) in normalised-reward units.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg.envs.registry import (
-    make_batch_env,  # noqa: E402
-)
-from learner import checkpoint as ckpt  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from catch_stats import keep_going  # noqa: E402
-
-CATCH = 5
+from experiments.probes.common import CATCH, GreedyEpisodes, load_algo, probe_parser
 
 
 def by_order(f, b: int, actions: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -52,43 +39,19 @@ def by_order(f, b: int, actions: torch.Tensor) -> dict[str, torch.Tensor]:
     return out
 
 
-def greedy_step(net, env, obs, st, avail, prev, hidden):
-    """One greedy step of a DDFG net on a batch env (evaluation graph, epsilon 0) ->
-    (adjacency, factors, greedy joint actions Long[E, N], next hidden), without grad."""
-    with torch.no_grad():
-        h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-        adj, _ = net.sample_graph(h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True)
-        f = net.factors(h, adj)
-        greedy = net.greedy(f, torch.as_tensor(avail, dtype=torch.bool))
-    return adj, f, greedy, hidden_new
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("checkpoint")
-    ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=12345)
-    args = ap.parse_args()
-    torch.manual_seed(args.seed)  # --seed picks the sampled graph's draws too
-    state, cfg, algo = ckpt.load_algo(args.checkpoint)
-    pol = algo.make_policy()
-    net = pol.net if hasattr(pol, "net") else algo.net
-    env = make_batch_env(cfg.env, args.episodes, args.seed)
-    obs, st, avail = env.reset()
+def diagnose(checkpoint: str, episodes: int = 10, seed: int = 12345) -> dict:
+    _, cfg, algo = load_algo(checkpoint, seed=seed)  # seed: the sampled graph's draws too
+    run = GreedyEpisodes(algo, cfg, episodes, seed)
+    env = run.env
     N, k = env.n_agents, cfg.env.n_catchers
-    hidden = pol.initial_state(args.episodes)
-    prev = torch.full((args.episodes, N), -1)
     n_sit = n_greedy_catch = n_prefer = n_factor = 0
     gaps, parts = [], {}
-    live = np.ones(args.episodes, dtype=bool)  # episodes still running (all caught: done)
-    for _t in range(cfg.env.max_steps):
-        adj, f, greedy, hidden_new = greedy_step(net, env, obs, st, avail, prev, hidden)
+    for step in run:
+        f, greedy, adj, avail = step.factors, step.actions, step.adjacency, step.avail
         with torch.no_grad():
             q_greedy = f.value_at(greedy)
         apos, ppos, palive = env.agent_positions, env.prey_positions, env.prey_alive
-        for b in range(args.episodes):
-            if not live[b]:
-                continue
+        for b in np.flatnonzero(step.live):
             for p in range(ppos.shape[1]):
                 if not palive[b, p]:
                     continue
@@ -111,15 +74,8 @@ def main() -> None:
                 n_prefer += gap > 0
                 cols = adj[b][group].all(0)
                 n_factor += bool(cols.any())
-        act = greedy.numpy()
-        obs, st, avail, _, term, trunc = env.step(act)
-        nxt = keep_going(env, live, term, trunc, obs, st, avail)
-        if nxt is None:
-            break
-        obs, st, avail = nxt
-        hidden, prev = hidden_new, greedy.clone()
-    out = {
-        "checkpoint": args.checkpoint,
+    return {
+        "checkpoint": str(checkpoint),
         "situations": n_sit,
         "greedy_catches": n_greedy_catch,
         "q_prefers_joint_catch": int(n_prefer),
@@ -128,7 +84,12 @@ def main() -> None:
         "median_gap": float(np.median(gaps)) if gaps else None,
         "mean_gap_by_order": {d: float(np.mean(v)) for d, v in sorted(parts.items())},
     }
-    print(json.dumps(out))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = probe_parser(__doc__, episodes=10, seed=12345)
+    args = ap.parse_args(argv)
+    print(json.dumps(diagnose(args.checkpoint, args.episodes, args.seed)))
 
 
 if __name__ == "__main__":

@@ -1,36 +1,34 @@
 """20k-env-step DDFG runs (``run.mode=local``, default DDFG settings, each env's YAML) on
 the four real environments, with their test-return curves and wall times.
 
-Writes ``docs/env_<name>_20k.png`` and ``docs/env_<name>_20k_metrics.jsonl`` per env and a
-table of wall times and returns into docs/results.md between the ``env-runs`` markers.
+Writes ``docs/figures/env_<name>_20k.png`` per env, each run's metrics into the study
+archive ``experiments/results/envs-20k.tar.gz`` (as ``envs-20k/<name>/metrics.jsonl``) and
+a table of wall times and returns into docs/results.md between the ``env-runs`` markers.
 
-    python scripts/env_curves.py                      # pursuit, mpe_spread, lbf, rware
-    python scripts/env_curves.py --envs lbf --steps 5000
+    python -m experiments.probes.env_curves            # pursuit, mpe_spread, lbf, rware
+    python -m experiments.probes.env_curves --envs lbf --steps 5000
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from ddfg import config as C
+from ddfg.analysis.plot import plot_runs
+from ddfg.records import read_jsonl
+from experiments.tools import results
+from experiments.tools.doc_sections import replace_section
+from launch.local import train_local
 
-from doc_sections import replace_section  # noqa: E402  (scripts/)
-
-from ddfg import config as C  # noqa: E402
-from ddfg.analysis.plot import plot_runs  # noqa: E402
-from ddfg.records import read_jsonl  # noqa: E402
-from launch.local import train_local  # noqa: E402
-
+ROOT = Path(__file__).resolve().parents[2]
 ENVS = ("pursuit", "mpe_spread", "lbf", "rware")
-DOCS = ROOT / "docs"
-DOC = DOCS / "results.md"
+STUDY = "envs-20k"
+FIGURES = ROOT / "docs" / "figures"
+DOC = ROOT / "docs" / "results.md"
 BEGIN, END = "<!-- env-runs:begin -->", "<!-- env-runs:end -->"
 
 
@@ -52,8 +50,8 @@ def one(name: str, steps: int, tmp: Path) -> dict:
     wall = time.perf_counter() - t
     rows = read_jsonl(run_dir / "metrics.jsonl")
     evals = [r for r in rows if "test_return_mean" in r]
-    shutil.copy(run_dir / "metrics.jsonl", DOCS / f"env_{name}_20k_metrics.jsonl")
-    plot_runs([run_dir], DOCS / f"env_{name}_20k.png")
+    results.pack(STUDY, [run_dir])
+    plot_runs([run_dir], FIGURES / f"env_{name}_20k.png")
     return {
         "env": name,
         "steps": rows[-1]["env_steps"],
@@ -78,17 +76,17 @@ def write(rows: list[dict]) -> None:
             f"| `{r['env']}` | {r['n_agents']} | {r['max_steps']} | {r['n_factors']} | "
             f"{r['steps']:,} | {r['wall_s']:.0f} | {r['steps'] / r['wall_s']:.0f} | "
             f"{r['first']:.2f} -> {r['last']:.2f} ({r['best']:.2f}) | "
-            f"[png](env_{r['env']}_20k.png) |"
+            f"[png](figures/env_{r['env']}_20k.png) |"
         )
     replace_section(DOC, BEGIN, END, "\n".join(lines), title="# Learning results")
 
 
-def main() -> None:
-    p = argparse.ArgumentParser()
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="*", default=list(ENVS))
     p.add_argument("--steps", type=int, default=20_000)
     p.add_argument("--no-write", action="store_true")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory(prefix="ddfg-envs-") as tmp:
         for name in args.envs:

@@ -2,8 +2,8 @@
 several evaluation-graph rules on the same start states (each env of the same seed in every
 arm), and the paired difference of each rule against ``uniform``.
 
-    python scripts/graph_ablation.py runs/X/checkpoints/latest.pt [--episodes 100]
-        [--seeds 0,7] [--rules sample,uniform,topk]
+    python -m experiments.probes.graph_ablation runs/X/checkpoints/latest.pt
+        [--episodes 100] [--seeds 0,7] [--rules sample,uniform,topk]
 
 ``sample`` draws from the learned graph policy (training's rule), ``uniform`` from a uniform
 one (what ``algo.graph_policy=random`` draws), ``topk`` takes each factor's Dmax most probable
@@ -17,25 +17,19 @@ anchors while M <= N) and the Dmax - 1 agents nearest it; ``prey`` gives each li
 (``prey_positions``, ``prey_alive``; in index order, up to M) a factor of its Dmax nearest
 agents and fills the other factors as ``near`` does. Distances are Chebyshev, ties broken at
 random. They ask how much a graph that knows who stands where could add on this Q: the
-headroom a learned graph has, if it could see positions (docs/fidelity.md §4.17).
+headroom a learned graph has, if it could see positions (experiments/log.md §4.17).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg.envs.registry import make_batch_env  # noqa: E402
-from ddfg.rollout import evaluate_policy  # noqa: E402
-from launch.local import EVAL_SEED_OFFSET  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
+from ddfg.rollout import evaluate_policy
+from experiments.probes.common import eval_env, hook_graph, load_algo
 
 ORACLE_RULES = ("near", "prey")
 
@@ -85,11 +79,9 @@ def proximity_graph(
 def _with_oracle(policy, env, rule: str, order: int, rng: np.random.Generator):
     """The policy with its graph replaced by ``proximity_graph`` of the env's state now (the
     worker asks for actions on the env's current observations)."""
-    M, own = policy.n_factors, policy.sample_graph
+    M = policy.n_factors
 
-    def sample_graph(h, state, alive, *, greedy, generator=None):
-        if h.shape[0] != env.n_envs:  # the worker's one-row probe for the graph's shape
-            return own(h, state, alive, greedy=greedy, generator=generator)
+    def oracle(own, h, state, alive, *, greedy, generator=None):
         adj = proximity_graph(
             rule,
             np.asarray(env.agent_positions),
@@ -101,8 +93,7 @@ def _with_oracle(policy, env, rule: str, order: int, rng: np.random.Generator):
         )
         return torch.from_numpy(adj), torch.zeros(adj.shape[0], M)
 
-    policy.sample_graph = sample_graph
-    return policy
+    return hook_graph(policy, env, oracle)
 
 
 def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -119,10 +110,10 @@ def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -
     dist: dict[str, list[float]] = {r: [] for r in rules}
     for rule in rules:
         oracle = rule in ORACLE_RULES
-        _, cfg, algo = ckpt.load_algo(checkpoint, {"eval": {"graph": "sample" if oracle else rule}})
+        _, cfg, algo = load_algo(checkpoint, {"eval": {"graph": "sample" if oracle else rule}})
         for seed in seeds:
             torch.manual_seed(seed)  # the graph draws
-            env = make_batch_env(cfg.env, episodes, seed + EVAL_SEED_OFFSET)
+            env = eval_env(cfg, episodes, seed)
             policy = algo.make_policy()
             if oracle:
                 if not hasattr(env, "agent_positions"):

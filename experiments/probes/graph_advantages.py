@@ -3,7 +3,7 @@ checkpoint's per-factor advantages (as ``DDFG.graph_update`` computes them: fact
 the greedy joint action minus its V, GAE over time, standardised over the batch) on its
 latest stored episodes, grouped by how many distinct agents each sampled factor holds.
 
-    python scripts/graph_advantages.py runs/X/checkpoints/latest.pt [--episodes 32]
+    python -m experiments.probes.graph_advantages runs/X/checkpoints/latest.pt [--episodes 32]
 
 A mean standardised advantage above 0 for an order means the update raises the
 probability of the samples of that order: for low orders, the draws that repeat an agent,
@@ -13,21 +13,16 @@ which a more peaked per-factor distribution makes likelier. Reads the checkpoint
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg import config as C  # noqa: E402
-from ddfg.algos.ddfg import factor_advantages  # noqa: E402
-from ddfg.algos.ops import gae  # noqa: E402
-from ddfg.envs.registry import env_spec  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
-from learner.learner import Learner  # noqa: E402
+from ddfg.algos.ddfg import factor_advantages
+from ddfg.algos.ops import gae
+from ddfg.envs.registry import env_spec
+from experiments.probes.common import load_state, probe_parser
+from learner.learner import Learner
 
 
 def advantages_by_order(algo, batch) -> dict[int, dict[str, float]]:
@@ -60,13 +55,10 @@ def advantages_by_order(algo, batch) -> dict[int, dict[str, float]]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("checkpoint")
-    ap.add_argument("--episodes", type=int, default=32)
-    args = ap.parse_args()
-    state = ckpt.load(args.checkpoint)
-    cfg = C.from_dict(C.with_defaults(state["config"]))
+def main(argv: list[str] | None = None) -> None:
+    ap = probe_parser(__doc__, episodes=32)
+    args = ap.parse_args(argv)
+    state, cfg = load_state(args.checkpoint)
     if cfg.algo.name != "ddfg" or cfg.algo.graph_policy != "learned":
         sys.exit("a DDFG checkpoint with algo.graph_policy=learned")
     learner = Learner(cfg, env_spec(cfg))

@@ -2,29 +2,22 @@
 checkpoint, each agent's preference N x mean_j p_ij (1 = uniform; the mean of its factors'
 first-draw probabilities) grouped by where it stands: next to a live prey (within one cell,
 where catch is available) or not, and with another agent within one cell or not
-(docs/fidelity.md §4.17).
+(experiments/log.md §4.17).
 
-    python scripts/graph_preferences.py runs/X/checkpoints/latest.pt [--episodes 20]
+    python -m experiments.probes.graph_preferences runs/X/checkpoints/latest.pt [--episodes 20]
 
 Prints one JSON line: the mean preference in each group and the share of agent-steps in it.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg.envs.registry import make_batch_env  # noqa: E402
-from ddfg.rollout import evaluate_policy  # noqa: E402
-from launch.local import EVAL_SEED_OFFSET  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
+from ddfg.rollout import evaluate_policy
+from experiments.probes.common import eval_env, hook_graph, load_algo, probe_parser
 
 
 def neighbours(agent_pos: np.ndarray, prey_pos: np.ndarray, prey_alive: np.ndarray):
@@ -37,23 +30,22 @@ def neighbours(agent_pos: np.ndarray, prey_pos: np.ndarray, prey_alive: np.ndarr
 
 
 def preferences(checkpoint: str, episodes: int, seed: int = 0) -> dict:
-    _, cfg, algo = ckpt.load_algo(checkpoint, {"eval": {"graph": "sample"}})
-    env = make_batch_env(cfg.env, episodes, seed + EVAL_SEED_OFFSET)
+    _, cfg, algo = load_algo(checkpoint, {"eval": {"graph": "sample"}})
+    env = eval_env(cfg, episodes, seed)
     if not hasattr(env, "agent_positions"):
         raise SystemExit("needs a grid env (agent_positions, prey_positions)")
     policy = algo.make_policy()
     if policy.graph is None:
         raise SystemExit("the checkpoint has no graph policy")
-    own, rows = policy.sample_graph, []
+    rows = []
 
-    def sample_graph(h, state, alive, *, greedy, generator=None):
-        if h.shape[0] == env.n_envs:
-            pref = policy.graph_probs(h, state, alive).mean(-1) * h.shape[1]  # [B, N]
-            by_prey, by_agent = neighbours(env.agent_positions, env.prey_positions, env.prey_alive)
-            rows.append((pref.numpy(), by_prey, by_agent))
+    def record(own, h, state, alive, *, greedy, generator=None):
+        pref = policy.graph_probs(h, state, alive).mean(-1) * h.shape[1]  # [B, N]
+        by_prey, by_agent = neighbours(env.agent_positions, env.prey_positions, env.prey_alive)
+        rows.append((pref.numpy(), by_prey, by_agent))
         return own(h, state, alive, greedy=greedy, generator=generator)
 
-    policy.sample_graph = sample_graph
+    hook_graph(policy, env, record)
     torch.manual_seed(seed)
     evaluate_policy(env, policy, episodes, seed=seed)
     pref, by_prey, by_agent = (np.concatenate([r[i] for r in rows]).ravel() for i in range(3))
@@ -70,10 +62,7 @@ def preferences(checkpoint: str, episodes: int, seed: int = 0) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("checkpoint")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
+    p = probe_parser(__doc__, episodes=20, seed=0)
     args = p.parse_args(argv)
     print(json.dumps(preferences(args.checkpoint, args.episodes, args.seed)))
 

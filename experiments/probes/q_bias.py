@@ -4,7 +4,8 @@ discounted return that followed it, both in the learner's normalised-reward unit
 running reward scale). Only steps with at least --horizon steps left before the limit are
 scored, so the cut-off tail of the return hardly matters (gamma^100 = 0.13 at 0.98).
 
-    python scripts/q_bias.py runs/X/checkpoints/latest.pt [--episodes 20] [--horizon 100]
+    python -m experiments.probes.q_bias runs/X/checkpoints/latest.pt [--episodes 20]
+        [--horizon 100]
 
 A Q_tot far above the return is overestimation: the max over joint actions in the TD
 target lifting the values, which is what can make a lone catch look worth its penalty.
@@ -12,22 +13,12 @@ target lifting the values, which is what can make a lone catch look worth its pe
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg.envs.registry import make_batch_env  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from catch_stats import keep_going  # noqa: E402
-from diagnose_catch import greedy_step  # noqa: E402
+from experiments.probes.common import GreedyEpisodes, load_algo, probe_parser
 
 
 def reward_scale(q_buffer: dict) -> float:
@@ -46,53 +37,36 @@ def discounted(r: np.ndarray, gamma: float) -> np.ndarray:
     return g
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("checkpoint")
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--horizon", type=int, default=100)
-    ap.add_argument("--seed", type=int, default=999)
-    args = ap.parse_args()
-    torch.manual_seed(args.seed)  # --seed picks the sampled graph's draws too
-    state, cfg, algo = ckpt.load_algo(args.checkpoint)
-    pol = algo.make_policy()
-    net = pol.net if hasattr(pol, "net") else algo.net
+def q_bias(checkpoint: str, episodes: int = 20, horizon: int = 100, seed: int = 999) -> dict:
+    state, cfg, algo = load_algo(checkpoint, seed=seed)  # seed: the sampled graph's draws too
     scale = reward_scale(state["learner"].get("q_buffer", {}))
-    E, T = args.episodes, cfg.env.max_steps
-    env = make_batch_env(cfg.env, E, args.seed)
-    obs, st, avail = env.reset()
-    hidden, prev = pol.initial_state(E), torch.full((E, env.n_agents), -1)
-    live = np.ones(E, dtype=bool)
-    qs, rs, valid = np.zeros((E, T)), np.zeros((E, T)), np.zeros((E, T), dtype=bool)
-    for t in range(T):
-        _, f, greedy, hidden = greedy_step(net, env, obs, st, avail, prev, hidden)
+    T = cfg.env.max_steps
+    run = GreedyEpisodes(algo, cfg, episodes, seed)
+    qs = np.zeros((episodes, T))
+    for step in run:
         with torch.no_grad():
-            qs[:, t] = f.value_at(greedy).numpy()
-        valid[:, t] = live
-        obs, st, avail, r, term, trunc = env.step(greedy.numpy())
-        rs[:, t] = np.asarray(r, dtype=np.float64).reshape(E, -1)[:, 0] * live * scale
-        nxt = keep_going(env, live, term, trunc, obs, st, avail)
-        if nxt is None:
-            break
-        obs, st, avail = nxt
-        prev = greedy
+            qs[:, step.t] = step.factors.value_at(step.actions).numpy()
+    rs = run.rewards * scale
     g = discounted(rs, cfg.algo.gamma)
-    scored = valid & (np.arange(T)[None, :] < T - args.horizon)
+    scored = run.ran & (np.arange(T)[None, :] < T - horizon)
     if not scored.any():
-        raise SystemExit(f"q_bias: no step has {args.horizon} steps left (env.max_steps={T})")
-    print(
-        json.dumps(
-            {
-                "checkpoint": args.checkpoint,
-                "env_steps": state["learner"]["counters"]["env_steps"],
-                "reward_scale": round(scale, 4),
-                "greedy_return": round(float(rs.sum(1).mean() / scale), 2),
-                "q_tot_mean": round(float(qs[scored].mean()), 3),
-                "return_to_go_mean": round(float(g[scored].mean()), 3),
-                "overestimation": round(float((qs - g)[scored].mean()), 3),
-            }
-        )
-    )
+        raise SystemExit(f"q_bias: no step has {horizon} steps left (env.max_steps={T})")
+    return {
+        "checkpoint": str(checkpoint),
+        "env_steps": state["learner"]["counters"]["env_steps"],
+        "reward_scale": round(scale, 4),
+        "greedy_return": round(float(rs.sum(1).mean() / scale), 2),
+        "q_tot_mean": round(float(qs[scored].mean()), 3),
+        "return_to_go_mean": round(float(g[scored].mean()), 3),
+        "overestimation": round(float((qs - g)[scored].mean()), 3),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = probe_parser(__doc__, episodes=20, seed=999)
+    ap.add_argument("--horizon", type=int, default=100)
+    args = ap.parse_args(argv)
+    print(json.dumps(q_bias(args.checkpoint, args.episodes, args.horizon, args.seed)))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ Q_tot of the greedy joint action is compared with the same joint action with tha
 staying instead, split into the identity factors and the sampled factors of each order,
 so the part of Q that asks for the reckless catch shows.
 
-    python scripts/reckless_probe.py runs/X/checkpoints/latest.pt [--episodes 20]
+    python -m experiments.probes.reckless_probe runs/X/checkpoints/latest.pt [--episodes 20]
 
 The gaps are in normalised-reward units (what Q is trained on); > 0 means Q prefers the
 catch over staying.
@@ -14,24 +14,13 @@ catch over staying.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from ddfg.envs.registry import make_batch_env  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from catch_stats import keep_going  # noqa: E402
-from diagnose_catch import by_order, greedy_step  # noqa: E402
-
-CATCH, STAY = 5, 4
+from experiments.probes.common import CATCH, STAY, GreedyEpisodes, load_algo, probe_parser
+from experiments.probes.diagnose_catch import by_order
 
 
 def near(offset: np.ndarray, neighbourhood: int) -> np.ndarray:
@@ -42,34 +31,23 @@ def near(offset: np.ndarray, neighbourhood: int) -> np.ndarray:
     return a.sum(-1) == 1
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("checkpoint")
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=4242)
-    args = ap.parse_args()
-    torch.manual_seed(args.seed)  # --seed picks the sampled graph's draws too
-    state, cfg, algo = ckpt.load_algo(args.checkpoint)
-    pol = algo.make_policy()
-    net = pol.net if hasattr(pol, "net") else algo.net
-    E = args.episodes
-    env = make_batch_env(cfg.env, E, args.seed)
-    obs, st, avail = env.reset()
-    N, k = env.n_agents, cfg.env.n_catchers
+def reckless(checkpoint: str, episodes: int = 20, seed: int = 4242) -> dict:
+    state, cfg, algo = load_algo(checkpoint, seed=seed)  # seed: the sampled graph's draws too
+    run = GreedyEpisodes(algo, cfg, episodes, seed)
+    env, E = run.env, episodes
+    k = cfg.env.n_catchers
     catch_nb = cfg.env.catch_neighbourhood
     capture_nb = getattr(cfg.env, "capture_neighbourhood", 8)
-    hidden, prev = pol.initial_state(E), torch.full((E, N), -1)
-    live = np.ones(E, dtype=bool)
     counts = {"captures": 0, "coordination_miss": 0, "lone_or_short": 0}
     by_catchers = {}  # failed prey-steps by how many agents caught at them
     gaps, parts = [], {}
-    for _t in range(cfg.env.max_steps):
-        _, f, greedy, hidden_new = greedy_step(net, env, obs, st, avail, prev, hidden)
+    for step in run:
+        f, greedy, avail = step.factors, step.actions, step.avail
         with torch.no_grad():
             q_greedy = f.value_at(greedy)
         act = greedy.numpy()
         apos, ppos, palive = env.agent_positions, env.prey_positions, env.prey_alive
-        for b in np.flatnonzero(live):
+        for b in np.flatnonzero(step.live):
             for p in np.flatnonzero(palive[b]):
                 off = apos[b] - ppos[b, p]  # [N, 2]
                 can_count = near(off, capture_nb)
@@ -95,21 +73,20 @@ def main() -> None:
                     gaps.append(float(q_greedy[b] - f.value_at(joint_alt)[b]))
                     for d, part in by_order(f, b, both).items():
                         parts.setdefault(d, []).append(float(part[0] - part[1]))
-        obs, st, avail, _, term, trunc = env.step(act)
-        nxt = keep_going(env, live, term, trunc, obs, st, avail)
-        if nxt is None:
-            break
-        obs, st, avail = nxt
-        hidden, prev = hidden_new, greedy.clone()
-    out = {
-        "checkpoint": args.checkpoint,
+    return {
+        "checkpoint": str(checkpoint),
         "env_steps": state["learner"]["counters"]["env_steps"],
         "per_episode": {key: round(v / E, 2) for key, v in counts.items()},
         "failed_by_catchers": {n: round(v / E, 2) for n, v in sorted(by_catchers.items())},
         "reckless_gap_mean": round(float(np.mean(gaps)), 4) if gaps else None,
         "reckless_gap_by_order": {d: round(float(np.mean(v)), 4) for d, v in sorted(parts.items())},
     }
-    print(json.dumps(out))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = probe_parser(__doc__, episodes=20, seed=4242)
+    args = ap.parse_args(argv)
+    print(json.dumps(reckless(args.checkpoint, args.episodes, args.seed)))
 
 
 if __name__ == "__main__":

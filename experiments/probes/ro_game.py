@@ -7,27 +7,24 @@ pays 0 (the "safe" joint action). Each (algorithm, seed) trains 2,000 env steps 
 action of the final networks is (0, 0, 0). Writes the table into docs/baselines.md between
 the ``ro-table`` markers (the rest of the file is kept).
 
-    python scripts/ro_game.py                    # every algorithm, seeds 0..4
-    python scripts/ro_game.py --algos qmix vdn --seeds 0 1
+    python -m experiments.probes.ro_game                  # every algorithm, seeds 0..4
+    python -m experiments.probes.ro_game --algos qmix vdn --seeds 0 1
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from ddfg import config as C
+from ddfg.algos import known
+from experiments.tools.doc_sections import replace_section
+from launch.local import greedy_first_actions, train_local
 
-from doc_sections import replace_section  # noqa: E402  (scripts/)
-
-from ddfg import config as C  # noqa: E402
-from ddfg.algos import known  # noqa: E402
-from launch.local import greedy_first_actions, train_local  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 COMMON = [
     "run.mode=local",
@@ -98,13 +95,13 @@ def write_doc(text: str) -> None:
     replace_section(DOC, BEGIN, END, text, title="# Baselines")
 
 
-def main() -> None:
-    p = argparse.ArgumentParser()
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--algos", nargs="*")
     p.add_argument("--seeds", nargs="*", type=int, default=list(range(5)))
     p.add_argument("--no-write", action="store_true")
     p.add_argument("--json", help="also write the rows here")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     names = args.algos or [n if n != "ddfg" else "ddfg" for n in known()] + ["ddfg (random graph)"]
     rows = []
     with tempfile.TemporaryDirectory(prefix="ddfg-ro-") as tmp:

@@ -3,43 +3,36 @@ the share of sampled factors whose agents are exactly one team, the share of tea
 at least one factor of a graph, and the greedy return, over B one-step episodes with the
 graph drawn as in training (and with the evaluation rule, ``--greedy-graph``). A uniform
 graph of distinct triples over 9 agents holds a given triple with probability 1/84 per
-factor (docs/fidelity.md §4.5).
+factor (experiments/log.md §4.5).
 
-    python scripts/teams_structure.py runs/teams-learned-s0 runs/teams-random-s0 [--envs 512]
+    python -m experiments.probes.teams_structure runs/teams-learned-s0 runs/teams-random-s0
+        [--envs 512]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from ddfg import config as C  # noqa: E402
-from ddfg.algos import build  # noqa: E402
-from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
-from ddfg.rollout import ActorWorker  # noqa: E402
-from learner import checkpoint as ckpt  # noqa: E402
+from ddfg.envs.registry import make_batch_env
+from ddfg.rollout import ActorWorker
+from experiments.probes.common import load_algo
 
 
-def load_teams_run(run_dir: Path):
-    """A teams-game run's last checkpoint -> (state, config, its teams as frozensets)."""
-    state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
-    cfg = C.from_dict(C.with_defaults(state["config"]))
+def teams_of(cfg, run_dir) -> list[frozenset]:
+    """A teams-game run's teams (``env.kwargs.teams``) as frozensets."""
     teams = [frozenset(t) for t in (cfg.env.kwargs or {}).get("teams") or []]
     if not teams:
         raise SystemExit(f"{run_dir}: its env has no teams (env.kwargs.teams)")
-    return state, cfg, teams
+    return teams
 
 
 def structure(run_dir: Path, n_envs: int, greedy_graph: bool, seed: int = 12345) -> dict:
-    state, cfg, teams = load_teams_run(run_dir)
-    algo = build(cfg, env_spec(cfg))
-    algo.load_state_dict(state["learner"]["algo"])
+    _, cfg, algo = load_algo(run_dir)
+    teams = teams_of(cfg, run_dir)
     env = make_batch_env(cfg.env, n_envs, seed)
     worker = ActorWorker(env, algo.make_policy(), seed=seed, greedy_graph=greedy_graph)
     adj = worker.buf["adjacency"]  # [B, T+1, N, M], filled by step()

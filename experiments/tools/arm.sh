@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# One experiment arm of docs/fidelity.md: `ddfg train` in the background from a frozen copy
-# of the code (a git worktree of HEAD beside the checkout, ../exp-REV, so edits meanwhile
-# never reach a running or restarted process), its own ports, its log beside the run dir.
-#   scripts/arm.sh NAME SLOT [--config FILE] [key=value ...]   (SLOT 1..4 picks the ports)
+# One experiment arm of experiments/log.md: `ddfg train` in the background from a frozen
+# copy of the code (a git worktree of HEAD beside the checkout, ../exp-REV, so edits
+# meanwhile never reach a running or restarted process), its own ports, its log beside the
+# run dir.
+#   experiments/tools/arm.sh NAME SLOT [--config FILE] [key=value ...]   (SLOT 1..4: ports)
 # The run dir is runs/NAME; continue a stopped arm with the same command plus --resume.
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
+root=$(cd "$(dirname "$0")/../.." && pwd)
 name=$1; slot=$2; shift 2
 rev=$(git -C "$root" rev-parse --short HEAD)
 code=${CODE_DIR:-$root/../exp-$rev}

@@ -2,18 +2,22 @@
 > 30, the mean of evaluations in [250k, 300k], the last-5% statistic, the share of
 evaluations at exactly 0 in [50k, 300k] (the "never catch" lock-in), graph entropy.
 
-    python scripts/arm_stats.py runs/A runs/B ...
+    python -m experiments.tools.arm_stats runs/A runs/B ...
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 
-def stats(run_dir: Path) -> dict:
+def stats(run_dir: Path, max_steps: int | None = None) -> dict:
+    """``max_steps``: read the run as if it had stopped there (a run resumed past an arm's
+    budget reads as the arm's)."""
     rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x]
+    if max_steps is not None:
+        rows = [r for r in rows if r["env_steps"] <= max_steps]
     ev = [(r["env_steps"], r["test_return_mean"]) for r in rows if "test_return_mean" in r]
     first = {t: next((s for s, v in ev if v > t), None) for t in (10, 30)}
     win = [v for s, v in ev if 250_000 <= s <= 300_000]
@@ -34,6 +38,14 @@ def stats(run_dir: Path) -> dict:
     }
 
 
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--max-steps", type=int, help="read each run as if it stopped there")
+    args = ap.parse_args(argv)
+    for d in args.runs:
+        print(json.dumps(stats(d, args.max_steps)))
+
+
 if __name__ == "__main__":
-    for d in sys.argv[1:]:
-        print(json.dumps(stats(Path(d))))
+    main()

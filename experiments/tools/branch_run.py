@@ -1,9 +1,9 @@
 """Branch a stopped run: copy its dir (checkpoint, Q replay, metrics) under a new name and
 set config keys in both the copy's config.yaml and its checkpoint, so that `--resume`
-continues it under the new keys. Used for the arms of docs/fidelity.md that share a
+continues it under the new keys. Used for the arms of experiments/log.md that share a
 prefix with an earlier run (e.g. a schedule that only differs after the branch point).
 
-    python scripts/branch_run.py runs/SRC runs/DST algo.td_over_weight_finish=1 ...
+    python -m experiments.tools.branch_run runs/SRC runs/DST algo.td_over_weight_finish=1 ...
 
 Only keys whose new value cannot have changed the run before its checkpoint make an
 honest branch; the script cannot know that, the caller states it.

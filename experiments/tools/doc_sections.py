@@ -1,4 +1,5 @@
-"""Replace one marked section of a Markdown file, keeping the rest (the scripts' outputs)."""
+"""Replace one marked section of a Markdown file, keeping the rest (where the notebook's
+tools and runners write their tables)."""
 
 from __future__ import annotations
 

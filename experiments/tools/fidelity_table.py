@@ -1,25 +1,32 @@
-"""The arms table of docs/fidelity.md from run directories (and their metrics, copied to
-docs/fidelity/ so the figures survive the run dirs), plus the curves over the paper's.
+"""The arms table of experiments/log.md §2 (the plateau arms at p = -1, 300k) and their
+curves over the paper's (experiments/figures/fidelity_p-1_300k.png).
 
-    python scripts/fidelity_table.py
+    python -m experiments.tools.fidelity_table            # from runs/NAME, packs them too
+    python -m experiments.tools.fidelity_table --results  # from experiments/results/
+
+From run dirs it first packs their metrics into the study's archive (plateau-300k), so the
+table and the figure survive the run dirs; ``experiments.tools.figures`` regenerates both
+from that archive.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "scripts"))
-sys.path.insert(0, str(ROOT))
+from ddfg.analysis.compare import compare
+from experiments.tools import results
+from experiments.tools.arm_stats import stats
+from experiments.tools.doc_sections import replace_section
 
-from arm_stats import stats  # noqa: E402
-from doc_sections import replace_section  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = "plateau-300k"
+LOG = ROOT / "experiments" / "log.md"
+FIGURE = ROOT / "experiments" / "figures" / "fidelity_p-1_300k.png"
+BEGIN, END = "<!-- arms-table -->", "<!-- /arms-table -->"
 
-# (label, what it sets over the default, run dirs under runs/)
+# (label, what it sets over the default, run dirs[, the arm's budget where a run went on])
 ARMS = [
     (
         "uniform graph",
@@ -53,6 +60,7 @@ ARMS = [
         "uniform + optimistic Q loss",
         "`algo.td_over_weight=0.1` (the default now)",
         ["opt01-s0", "opt01-s1", "opt01-s2"],
+        301_000,  # seed 2 was run on to 835k (§4.1); the arm is its first 300k (+ the last eval)
     ),
 ]
 
@@ -61,20 +69,19 @@ def k(x):
     return "never" if x is None else f"{x / 1000:.0f}k"
 
 
-def main() -> None:
-    out = ROOT / "docs" / "fidelity"
-    out.mkdir(parents=True, exist_ok=True)
+def table(base: Path, figure: Path | None = FIGURE) -> str:
+    """The section's text from the run dirs ``base/NAME`` (those present), and the figure."""
     rows = [
         "| arm | settings | seeds | budget | first > 10 | first > 30 | mean 250k-300k | "
         "best | evaluations at exactly 0, 50k-300k |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    groups = []
-    for label, what, runs in ARMS:
-        dirs = [ROOT / "runs" / r for r in runs if (ROOT / "runs" / r / "metrics.jsonl").exists()]
-        for d in dirs:
-            shutil.copy(d / "metrics.jsonl", out / f"{d.name}_metrics.jsonl")
-        st = [stats(d) for d in dirs]
+    groups = {}
+    for label, what, runs, *budget in ARMS:
+        dirs = [base / r for r in runs if (base / r / "metrics.jsonl").exists()]
+        if not dirs:
+            continue
+        st = [stats(d, *budget) for d in dirs]
         seeds = ", ".join(d.name.rsplit("-s", 1)[1] for d in dirs)
         rows.append(
             f"| {label} | {what} | {seeds} | {', '.join(k(s['steps']) for s in st)} | "
@@ -84,36 +91,32 @@ def main() -> None:
             f"{', '.join(str(s['best']) for s in st)} | "
             f"{', '.join(str(s['zero_share_50-300k']) for s in st)} |"
         )
-        groups.append(f"{label}=" + ",".join(str(out / f"{d.name}_metrics.jsonl") for d in dirs))
-    table = "\n".join(rows)
-    cmd = [
-        sys.executable,
-        "-m",
-        "launch.cli",
-        "compare",
-        "--paper",
-        "p=-1_r=0",
-        "--max-steps",
-        "300000",
-        "--out",
-        str(ROOT / "docs" / "fidelity_p-1_300k.png"),
-    ]
-    for label, _, runs in ARMS:
-        dirs = [str(ROOT / "runs" / r) for r in runs if (ROOT / "runs" / r).exists()]
-        if dirs:
-            cmd += ["--group", f"{label}={','.join(dirs)}"]
-    cmp = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    text = (
-        f"{table}\n\nThe paper's statistic at the same budget (`ddfg compare --paper "
-        f"p=-1_r=0 --max-steps 300000 --group ...`; `docs/fidelity_p-1_300k.png`: mean "
-        f"and min-max band over seeds):\n\n{cmp.strip()}\n\nRaw lines: "
-        f"`docs/fidelity/NAME_metrics.jsonl`. One to three seeds per arm (one seed is an "
-        f"anecdote); within each arm the seeds agree."
+        groups[label] = dirs
+    cmp = compare(groups, "p=-1_r=0", out=figure, max_steps=300_000)
+    return (
+        f"{chr(10).join(rows)}\n\nThe paper's statistic at the same budget (`ddfg compare "
+        f"--paper p=-1_r=0 --max-steps 300000 --group ...`; `figures/fidelity_p-1_300k.png`: "
+        f"mean and min-max band over seeds):\n\n{cmp.strip()}\n\nRaw lines: "
+        f"`results/{STUDY}.tar.gz` (`{STUDY}/NAME/metrics.jsonl`). One to three seeds per arm "
+        f"(one seed is an anecdote); within each arm the seeds agree."
     )
-    replace_section(
-        ROOT / "docs" / "fidelity.md", "<!-- arms-table -->", "<!-- /arms-table -->", text
-    )
-    print(json.dumps({"arms": len(ARMS)}))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", action="store_true", help="from the study's archive")
+    args = ap.parse_args(argv)
+    if args.results:
+        with results.Studies() as s:
+            text = table(s.study(STUDY))
+    else:
+        runs = ROOT / "runs"
+        names = [r for _, _, rs, *_ in ARMS for r in rs]
+        dirs = [runs / r for r in names if (runs / r / "metrics.jsonl").exists()]
+        results.pack(STUDY, dirs)
+        text = table(runs)
+    replace_section(LOG, BEGIN, END, text)
+    print(json.dumps({"arms": len(ARMS), "log": str(LOG), "figure": str(FIGURE)}))
 
 
 if __name__ == "__main__":

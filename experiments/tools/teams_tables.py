@@ -2,9 +2,10 @@
 run: the interaction strength (``Factors.interaction``, Q_tot units) and the graph update's
 value score q_j - v_j of team triples against other triples, on 256 exploratory one-step
 episodes whose graphs are replaced by 25 uniform distinct triples (so that teams appear
-whatever the run's own graph policy does). docs/fidelity.md §4.5.
+whatever the run's own graph policy does). experiments/log.md §4.5.
 
-    python scripts/teams_tables.py runs/t3-learned-s0 runs/t3-random-s0 [--episodes 256]
+    python -m experiments.tools.teams_tables runs/t3-learned-s0 runs/t3-random-s0
+        [--episodes 256]
 """
 
 from __future__ import annotations
@@ -12,20 +13,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from teams_structure import load_teams_run  # noqa: E402
-
-from ddfg.envs.registry import env_spec, make_batch_env  # noqa: E402
-from ddfg.rollout import ActorWorker  # noqa: E402
-from learner.learner import Learner  # noqa: E402
+from ddfg.envs.registry import env_spec, make_batch_env
+from ddfg.rollout import ActorWorker
+from experiments.probes.common import collect, load_state
+from experiments.probes.teams_structure import teams_of
+from learner.learner import Learner
 
 
 def uniform_triples(shape, rng) -> np.ndarray:
@@ -40,7 +37,8 @@ def uniform_triples(shape, rng) -> np.ndarray:
 
 @torch.no_grad()
 def tables(run_dir: Path, n_episodes: int, seed: int = 1) -> dict:
-    state, cfg, teams = load_teams_run(run_dir)
+    state, cfg = load_state(run_dir)
+    teams = teams_of(cfg, run_dir)
     learner = Learner(cfg, env_spec(cfg))
     algo = learner.algo
     algo.load_state_dict(state["learner"]["algo"])
@@ -50,10 +48,7 @@ def tables(run_dir: Path, n_episodes: int, seed: int = 1) -> dict:
         seed=seed,
         epsilon=lambda _: 1.0,
     )
-    episodes: list = []
-    while len(episodes) < n_episodes:
-        episodes += worker.step()
-    for ep in episodes:
+    for ep in collect(worker, n_episodes):
         learner.insert(ep)
     batch = learner.q_replay.sample(n_episodes)
     adj = uniform_triples(tuple(batch.adjacency.shape), np.random.default_rng(seed))

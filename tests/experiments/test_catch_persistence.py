@@ -1,16 +1,10 @@
-"""scripts/catch_persistence.py: the untrained-catcher counts docs/fidelity.md §4.7 quotes."""
+"""experiments.probes.catch_persistence: the untrained-catcher counts experiments/log.md
+§4.7 quotes."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
-
-import catch_persistence  # noqa: E402
-
-from ddfg import config as C  # noqa: E402
+from ddfg import config as C
+from experiments.probes import catch_persistence
 
 
 def _env(*extra):

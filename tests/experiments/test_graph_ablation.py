@@ -1,23 +1,15 @@
-"""scripts/graph_ablation.py: one checkpoint's Q under several evaluation-graph rules, on
-the same start states, paired against the uniform graph."""
+"""experiments.probes.graph_ablation: one checkpoint's Q under several evaluation-graph
+rules, on the same start states, paired against the uniform graph."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ddfg import config as C
+from experiments.probes import graph_ablation
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP
-
-spec = importlib.util.spec_from_file_location(
-    "graph_ablation", Path(__file__).resolve().parent.parent / "scripts" / "graph_ablation.py"
-)
-graph_ablation = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(graph_ablation)
 
 
 def test_paired_difference_and_its_standard_error():

@@ -1,18 +1,11 @@
-"""scripts/graph_preferences.py: which agents stand next to a live prey or another agent."""
+"""experiments.probes.graph_preferences: which agents stand next to a live prey or another
+agent."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
-spec = importlib.util.spec_from_file_location(
-    "graph_preferences",
-    Path(__file__).resolve().parent.parent / "scripts" / "graph_preferences.py",
-)
-graph_preferences = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(graph_preferences)
+from experiments.probes import graph_preferences
 
 
 def test_neighbours_against_a_scene():

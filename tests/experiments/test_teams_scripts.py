@@ -1,5 +1,6 @@
-"""scripts/teams_structure.py and scripts/teams_tables.py on a tiny real teams-game run: what
-docs/fidelity.md §4.5 reads the learned graphs and factor tables with."""
+"""experiments.probes.teams_structure and experiments.tools.teams_tables on a tiny real
+teams-game run: what experiments/log.md §4.5 reads the learned graphs and factor tables
+with."""
 
 from __future__ import annotations
 
@@ -9,18 +10,17 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+from experiments.probes import teams_structure
+from experiments.tools import teams_tables
 
-import teams_structure  # noqa: E402
-import teams_tables  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def teams_run(tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("teams") / "run"
     args = [
-        "--config", str(ROOT / "deploy/configs/experiments/teams.yaml"),
+        "--config", str(ROOT / "experiments/configs/teams.yaml"),
         "algo.graph_policy=random", "run.total_env_steps=600", "run.progress=false",
         "metrics.port=0", "eval.every_env_steps=300", f"run.dir={run}",
     ]  # fmt: skip

@@ -117,7 +117,7 @@ class AlgoConfig(Settings):
     from explore_bias_anneal_start on it waits for the first evaluation at which the mean
     greedy test return of the last late_switch_evals evaluations is at least this, and
     both move by as many env steps: a seed that finds its captures late is not switched
-    before its greedy policy makes them (docs/fidelity.md §4.9). The learner decides and
+    before its greedy policy makes them (experiments/log.md §4.9). The learner decides and
     publishes the step with its weights (``late_start`` in metrics.jsonl once it fires)."""
     late_switch_evals: int = 10
     target_update_episodes: int = 200

@@ -88,7 +88,7 @@ class HOPPRules:
     """The state also says who stands where: after the grid, each agent's row and column
     one-hot (N x 2G entries, agent order; ``agent_state_features`` = 2G). The grid alone
     has no identities, so without it the graph policy cannot tell which agents are near
-    each other (docs/fidelity.md §4.17). Observations are unchanged."""
+    each other (experiments/log.md §4.17). Observations are unchanged."""
 
     def check(self) -> HOPPRules:
         """Raise ValueError naming the first bad setting; else the rules with plain Python

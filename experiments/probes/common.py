@@ -114,7 +114,8 @@ def greedy_step(net, env, obs, st, avail, prev, hidden):
     (adjacency, factors, greedy joint actions Long[E, N], next hidden), without grad."""
     with torch.no_grad():
         h, hidden_new = net.rnn.step(torch.as_tensor(obs), prev, hidden)
-        adj, _ = net.sample_graph(h, torch.as_tensor(st), torch.as_tensor(env.alive()), greedy=True)
+        alive = torch.as_tensor(np.array(env.alive()))
+        adj, _ = net.sample_graph(h, torch.as_tensor(st), alive, greedy=True)
         f = net.factors(h, adj)
         greedy = net.greedy(f, torch.as_tensor(avail, dtype=torch.bool))
     return adj, f, greedy, hidden_new

@@ -95,10 +95,10 @@ def table(base: Path, figure: Path | None = FIGURE) -> str:
     cmp = compare(groups, "p=-1_r=0", out=figure, max_steps=300_000)
     return (
         f"{chr(10).join(rows)}\n\nThe paper's statistic at the same budget (`ddfg compare "
-        f"--paper p=-1_r=0 --max-steps 300000 --group ...`; `figures/fidelity_p-1_300k.png`: "
-        f"mean and min-max band over seeds):\n\n{cmp.strip()}\n\nRaw lines: "
-        f"`results/{STUDY}.tar.gz` (`{STUDY}/NAME/metrics.jsonl`). One to three seeds per arm "
-        f"(one seed is an anecdote); within each arm the seeds agree."
+        f"--paper p=-1_r=0 --max-steps 300000 --group ...`; "
+        f"`experiments/figures/fidelity_p-1_300k.png`: mean and min-max band over seeds):"
+        f"\n\n{cmp.strip()}\n\nRaw lines: `experiments/results/{STUDY}.tar.gz:NAME/metrics.jsonl`. "
+        f"One to three seeds per arm (one seed is an anecdote); within each arm the seeds agree."
     )
 
 

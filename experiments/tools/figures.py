@@ -1,15 +1,18 @@
 """Every figure and table of experiments/README.md (and the learning-curve figures the user
 docs show, docs/figures/), regenerated from the study archives in experiments/results/.
 
-    python -m experiments.tools.figures                      # all of them, in place
+    python -m experiments.tools.figures                      # the README's, in place
+    python -m experiments.tools.figures --docs               # and the user docs' figures
     python -m experiments.tools.figures --only positions_4seeds default_p0_s2
     python -m experiments.tools.figures --out /tmp/figs      # elsewhere, README untouched
     python -m experiments.tools.figures --list
 
 In place, a figure goes to experiments/figures/NAME.png (``docs/figures/`` for the user
-docs' ones) and a table between the ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``
-lines of experiments/README.md (a table the README does not show is only printed); with
-``--out DIR`` both go to DIR (NAME.png, NAME.md). Each entry below says which command of
+docs' ones, made only with ``--docs`` or ``--only``: their committed PNGs were drawn from
+the run dirs of the time, whose names are their legends) and a table between the
+``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` lines of experiments/README.md (a
+table the README does not show is only printed); with ``--out DIR`` both go to DIR
+(NAME.png, NAME.md). Each entry below says which command of
 experiments/log.md made it first: ``ddfg compare`` (groups of runs beside the paper's
 seeds: last 5%, first steps above 10 / 30 / 40, mean and min-max band), a window-means
 table (``experiments.tools.window_means``), ``ddfg report``, ``ddfg plot``, or the plateau
@@ -145,7 +148,7 @@ FIGURES: dict[str, Compare | Windows | Curves | Report | Arms] = {
         P1,
         1_000_000,
         (
-            ("codes-rules config (s0 s1)", _seeds("ebT3off-4", 0, 1)),
+            ("the recipe before its late weight (s0 s1)", _seeds("ebT3off-4", 0, 1)),
             ("bias s3 optimism to 1M (s0 s1)", _seeds("ebA3-4", 0, 1)),
             ("default (s0)", ("ddfg4-s0",)),
         ),
@@ -268,15 +271,17 @@ def make(name: str, spec, studies: results.Studies, where: dict[str, str], out: 
 
 def regenerate(
     names: list[str] | None = None,
+    docs: bool = False,
     out: Path | None = None,
     root: Path = results.RESULTS,
     readme: Path = README,
     figures: dict | None = None,
     dest: dict[str, Path] | None = None,
 ) -> dict[str, str | None]:
-    """Make ``names`` (default: every entry of ``figures``, default FIGURES); returns
-    {name: table or None}. ``out``: figures and tables there; else in place (figures into
-    ``dest[where]``, default DEST, the tables into ``readme``'s markers where it has them)."""
+    """Make ``names`` (default: every entry of ``figures``, default FIGURES, but the user
+    docs' ones unless ``docs``); returns {name: table or None}. ``out``: figures and tables
+    there; else in place (figures into ``dest[where]``, default DEST, the tables into
+    ``readme``'s markers where it has them)."""
     figures = FIGURES if figures is None else figures
     dest_of = DEST if dest is None else dest
     unknown = sorted(set(names or ()) - set(figures))
@@ -285,7 +290,8 @@ def regenerate(
     where = index(root)
     tables: dict[str, str | None] = {}
     with results.Studies(root) as studies:
-        for name in names or list(figures):
+        default = [n for n, f in figures.items() if docs or getattr(f, "where", "") != "docs"]
+        for name in names or default:
             spec = figures[name]
             to = Path(out) if out is not None else dest_of[getattr(spec, "where", "experiments")]
             to.mkdir(parents=True, exist_ok=True)
@@ -305,13 +311,14 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", metavar="NAME", help="these entries only")
     ap.add_argument("--out", type=Path, help="write figures and tables here instead")
+    ap.add_argument("--docs", action="store_true", help="the user docs' figures too")
     ap.add_argument("--list", action="store_true", help="name every entry and what makes it")
     args = ap.parse_args(argv)
     if args.list:
         for name, spec in FIGURES.items():
             print(f"{name}: {type(spec).__name__}")
         return
-    for name, table in regenerate(args.only, args.out).items():
+    for name, table in regenerate(args.only, args.docs, args.out).items():
         print(f"## {name}\n\n{table}\n" if table else f"## {name} (figure only)\n")
 
 

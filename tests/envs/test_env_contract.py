@@ -53,7 +53,7 @@ def test_the_contract_rejects_what_lacks_it():
 
 
 def test_the_teams_game_pays_each_team_its_own_relative_overgeneralisation_payoff():
-    # the structured game of docs/fidelity.md §4.5: 9 agents in 3 teams of 3
+    # the structured game of experiments/log.md §4.5: 9 agents in 3 teams of 3
     import itertools
 
     from ddfg.envs.matrix_game import BatchMatrixGame

@@ -23,7 +23,7 @@ algo:
   cp_root: false             # raw rank-1 products (914fbee)
   v_shared_rnn: true         # V's TD gradients train the RNN, one optimiser (914fbee)
   maxplus_variant: paper_code  # factor messages first, over all partner actions; anytime
-                             # from iteration 1 (not an exact maximiser: see docs/fidelity.md)
+                             # from iteration 1 (not an exact maximiser: see experiments/log.md)
 replay:
   warmup_episodes: 32        # 32 episodes owed no update: the first round after episode 36
 eval:

@@ -2,7 +2,7 @@
 # curves (catch from the 4 orthogonal cells, moves into occupied cells allowed): the
 # like-for-like comparison with the paper's table. DDFG runs from recipes/codes-rules.yaml
 # (its exploration and loss schedule: on these rules its defaults stay on the "never catch"
-# plateau, docs/fidelity.md §4.6-4.8); the baselines with their defaults. The env rules are
+# plateau, experiments/log.md §4.6-4.8); the baselines with their defaults. The env rules are
 # in base too, so that every row plays the same game whatever codes-rules.yaml holds.
 #   ddfg sweep --config deploy/configs/sweeps/hopp-small-codes-rules.yaml
 #   ddfg report runs/sweeps/hopp-small-codes-rules/*-s? --out runs/report-small-codes-rules

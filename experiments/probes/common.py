@@ -165,7 +165,8 @@ class GreedyEpisodes:
                     self.net, env, obs, st, avail, prev, hidden
                 )
             else:
-                out = pol.act(obs, st, avail, env.alive(), prev, hidden, greedy_graph=True)
+                alive = np.array(env.alive())  # owned: the env's own array is read-only
+                out = pol.act(obs, st, avail, alive, prev, hidden, greedy_graph=True)
                 adj, f, actions, hidden_new = None, None, out.actions, out.hidden
             self.ran[:, t] = live
             yield GreedyStep(t, obs, st, avail, live.copy(), actions, f, adj)

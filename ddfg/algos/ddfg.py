@@ -98,7 +98,7 @@ class DDFGSettings(MaxPlusSettings):
     entropy target (nats; uniform over 9 agents is 2.197): the weight starts at
     entropy_coef and after each graph update moves by exp(graph_entropy_lr * (target -
     entropy)), so the graph policy may sharpen only as far as the target (against the
-    collapse of docs/fidelity.md §4.2)."""
+    collapse of experiments/log.md §4.2)."""
     graph_entropy_lr: float = 0.05
     graph_draws: Literal["replacement", "distinct", "chained"] = "replacement"
     """How each factor draws its Dmax agents: with replacement (the paper: orders 1..Dmax,
@@ -130,7 +130,7 @@ class DDFGSettings(MaxPlusSettings):
     """graph_advantage=team: where the fresh graphs come from: the graph policy now | the
     uniform graph (a judge that does not follow the policy: with the policy's own graphs
     as judges, a set it favours grades the choices that favour it, and the graph
-    collapses onto repeats, docs/fidelity.md §4.14)."""
+    collapses onto repeats, experiments/log.md §4.14)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -143,20 +143,20 @@ class DDFGSettings(MaxPlusSettings):
     paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
     failures of a miscoordinated joint action pull its value down slower than its successes
     lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
-    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (docs/fidelity.md).
+    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (experiments/log.md).
     Above 1 (up to 10) it is pessimistic, a lower expectile: against the overestimation that
-    the max over joint actions in the target builds up (docs/fidelity.md §4.8)."""
+    the max over joint actions in the target builds up (experiments/log.md §4.8)."""
     td_over_weight_finish: float | None = 1.0
     """Anneal td_over_weight linearly to this value (null: keep it constant) over
     td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
     catches, then (at 1) the paper's unbiased loss, which stops paying for failed attempts
-    (docs/fidelity.md §4.1)."""
+    (experiments/log.md §4.1)."""
     td_over_anneal_start: int = 300_000
     td_over_anneal_steps: int = 700_000
     td_over_late_weight: float | None = None
     """From td_over_late_start on, td_over_weight is this (null: the anneal's finish holds):
     above 1, a pessimistic loss against the overestimation that builds up late on the
-    released code's HO-PP rules and shows as reckless catching (docs/fidelity.md §4.8)."""
+    released code's HO-PP rules and shows as reckless catching (experiments/log.md §4.8)."""
     td_over_late_start: int = 1_000_000
     overlap_graph_update: bool = True
     """Run each round's graph-policy update in a second thread beside its Q steps, on a
@@ -388,7 +388,8 @@ def factor_advantages(
     factor's GAE on the mean over the valid factors of its own order instead of the batch
     mean (then scale by the std of the result). A factor's Q at the greedy joint action
     differs by its order and its V does not follow, so with one baseline the update favours
-    the draws that repeat an agent for their order alone (scripts/graph_advantages.py)."""
+    the draws that repeat an agent for their order alone
+    (experiments/probes/graph_advantages.py)."""
     adv = gae(q_j - v_j, mask, discount)
     valid = mask.unsqueeze(-1).expand_as(adv)
     if order is None:

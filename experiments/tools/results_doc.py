@@ -1,0 +1,200 @@
+"""docs/results.md from the committed results: one table of every documented result.
+
+Each row names runs inside the archives of experiments/results/ (``STUDY/NAME``), the
+budget they are read to, and the paper's runs to set beside them (setting and algorithm,
+clipped to the same budget). The statistic is the paper's: each run's mean greedy test
+return over its last 5% of evaluations, mean ± std over seeds; "first > 10" is each
+seed's first evaluation above 10.
+
+    python -m experiments.tools.results_doc            # writes docs/results.md
+    python -m experiments.tools.results_doc --check    # exit 1 when docs/results.md is stale
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tarfile
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from ddfg.analysis.compare import clip, first_above, last_share_mean, load_paper, run_curve
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "experiments" / "results"
+OUT = ROOT / "docs" / "results.md"
+STATED, CODES = "stated", "the code's"
+
+
+@dataclass(frozen=True)
+class Row:
+    what: str
+    rules: str
+    runs: tuple[str, ...]  # STUDY/NAME (or STUDY/sub/NAME) inside experiments/results
+    budget: int
+    paper: tuple[str, str] | None  # (setting, algo) of the paper's runs, or none
+    command: str
+    note: str = ""
+
+
+_CR = "env.catch_neighbourhood=4 env.mask_occupied=false"
+ROWS = (
+    Row("DDFG, default config, p = -1", STATED,
+        tuple(f"default-2m/ann-s{k}" for k in range(4)), 2_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train run.seed=K", "seeds 0-2 fixed the schedule; seed 3 unseen"),
+    Row("DDFG, default config, p = -1.5", STATED,
+        ("default-2m/ann-p15-s1", "default-2m/ann-p15-s2"), 2_000_000, ("p=-1.5_r=0", "ddfg"),
+        "ddfg train env.penalty=-1.5 run.seed=K"),
+    Row("DDFG, default config, p = -0.5", STATED, ("default-2m/dp05-s2",), 200_000,
+        ("p=-0.5_r=0", "ddfg"), "ddfg train env.penalty=-0.5 run.seed=2"),
+    Row("DDFG, default config, p = 0", STATED, ("default-2m/dp0-s2",), 200_000,
+        ("p=0_r=0", "ddfg"), "ddfg train env.penalty=0 run.seed=2"),
+    Row("DDFG, `recipes/codes-rules.yaml`, p = -1", CODES,
+        ("codes-rules/p700-4-s0", "codes-rules/p700-4-s1", "codes-rules/cr-s2"), 2_000_000,
+        ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K",
+        "seeds 0, 1 branched at 700k from the runs the recipe was found on; seed 2 from scratch"),
+    Row("DDFG, default config, p = -1", CODES, ("codes-rules/ddfg4-s0",), 500_000,
+        ("p=-1_r=0", "ddfg"), f"ddfg train {_CR}", "stays on the never-catch plateau"),
+    Row("DDFG, learned graph (`recipes/learned-graph.yaml`: 6 factors, positions)", STATED,
+        tuple(f"sparse-graphs/lpm6-s{k}" for k in range(1, 5)), 1_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/learned-graph.yaml run.seed=K",
+        "the paper's runs: 25 factors"),
+    Row("DDFG, uniform graph, 6 factors (its control)", STATED,
+        tuple(f"sparse-graphs/udis6-s{k}" for k in range(1, 5)), 1_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train algo.n_factors=6 algo.graph_draws=distinct run.seed=K"),
+    *(
+        Row(f"{name}, p = -1", STATED,
+            (f"report-small/hopp-small/{algo}-s0", f"report-small/hopp-small/{algo}-s1"),
+            500_000, ("p=-1_r=0", algo.replace("_", "-")),
+            "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml")
+        for algo, name in (("ddfg", "DDFG (grid)"), ("dcg", "DCG"), ("sopcg", "SOPCG"),
+                           ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
+                           ("rmappo", "RMAPPO"))
+    ),
+    *(
+        Row(f"{name}, p = -1", CODES, (f"codes-rules-baselines/cr-{algo}-s0",), budget,
+            ("p=-1_r=0", algo.replace("_", "-")), f"ddfg train algo.name={algo} {_CR}",
+            "one seed: an anecdote")
+        for algo, name, budget in (("dcg", "DCG", 1_000_000), ("sopcg", "SOPCG", 1_000_000),
+                                   ("ow_qmix", "OW-QMIX", 1_000_000), ("qmix", "QMIX", 500_000))
+    ),
+    *(
+        Row(f"DDFG on {env} (20k env steps)", "-", (f"envs-20k/{env}",), 20_000, None,
+            f"ddfg train env.name={env} run.total_env_steps=20000", "a smoke of learning")
+        for env in ("pursuit", "mpe_spread", "lbf", "rware")
+    ),
+)  # fmt: skip
+
+
+def _extract(tmp: Path) -> dict[str, Path]:
+    """Every archive unpacked under ``tmp``: ``STUDY/...`` -> its run dir."""
+    dirs = {}
+    for archive in sorted(RESULTS.glob("*.tar.gz")):
+        with tarfile.open(archive) as tar:
+            tar.extractall(tmp, filter="data")
+    for metrics in tmp.rglob("metrics.jsonl"):
+        dirs[metrics.parent.relative_to(tmp).as_posix()] = metrics.parent
+    return dirs
+
+
+def _stat(values: list[float]) -> str:
+    if not values:
+        return "-"
+    if len(values) == 1:
+        return f"{values[0]:.1f}"
+    return f"{statistics.mean(values):.1f} ± {statistics.pstdev(values):.1f}"
+
+
+def _firsts(curves: list) -> str:
+    out = [first_above(c, 10) for c in curves]
+    return ", ".join("never" if s is None else f"{s / 1000:.0f}k" for s in out) or "-"
+
+
+def render() -> str:
+    lines = [
+        "# Results",
+        "",
+        "Every documented result, generated by `python -m experiments.tools.results_doc` from",
+        "the run artefacts in `experiments/results/` (one archive per study; how each was",
+        "found: `experiments/README.md`, run by run: `experiments/log.md`).",
+        "",
+        "HO-Predator-Prey, 9 agents, 6 prey, r = 0, `run.mode=processes` (2 actors x 16 envs).",
+        "**Rules**: *stated* = the paper's text (catch with a prey in any of the 8 neighbouring",
+        "cells, moves into occupied cells masked; our default); *the code's* = the code behind",
+        "the paper's curves (`env.catch_neighbourhood=4 env.mask_occupied=false`). **Statistic**:",
+        "each run's mean greedy test return over its last 5% of evaluations (10 episodes every",
+        "2k env steps) up to the budget, mean ± std over seeds (the paper's statistic); the",
+        "paper's runs are its result files clipped to the same budget. One seed is an anecdote.",
+        "",
+        "| result | rules | ours | seeds | budget | first > 10 (ours) | the paper's | its seeds "
+        "| its first > 10 | command | note |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = _extract(Path(tmp))
+        for row in ROWS:
+            have = [dirs[r] for r in row.runs if r in dirs]
+            if not have:
+                continue  # not (yet) committed: no row
+            ours = [clip(run_curve(d), row.budget) for d in have]
+            reached = min(c[-1][0] for c in ours if c)
+            paper_cell, paper_n, paper_first = "-", "-", "-"
+            if row.paper:
+                try:
+                    paper = [clip(c, row.budget) for c in load_paper(*row.paper).values()]
+                except ValueError:
+                    paper = []
+                if paper:
+                    paper_cell = _stat([last_share_mean(c) for c in paper if c])
+                    paper_n, paper_first = str(len(paper)), _firsts(paper)
+            budget = (
+                f"{row.budget / 1e6:g}M" if row.budget >= 1_000_000 else f"{row.budget // 1000}k"
+            )
+            seeds = ", ".join(
+                r.rsplit("-s", 1)[-1] if "-s" in r else "-" for r in row.runs[: len(have)]
+            )
+            lines.append(
+                f"| {row.what} | {row.rules} | {_stat([last_share_mean(c) for c in ours if c])} "
+                f"| {seeds} | {budget if reached >= 0.98 * row.budget else f'{reached // 1000}k'} "
+                f"| {_firsts(ours)} | {paper_cell} | {paper_n} "
+                f"| {paper_first} | `{row.command}` | {row.note} |"
+            )
+    return "\n".join(lines + ["", NOTES]) + "\n"
+
+
+NOTES = """## Reading the table
+
+- **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
+  leaves the "never catch" plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed
+  leave it too, and DCG and SOPCG stand above our DDFG at 500k (DDFG reaches 45 by 2M, its
+  optimistic Q loss being annealed to the plain MSE over 300k-1M). On the code's rules our
+  default DDFG and VDN stay on the plateau, as the paper's VDN does: the paper's ordering is
+  a property of its code's rules, where a capture needs agents that keep catching. The
+  baselines on the code's rules are the like-for-like table; their rows fill in as runs
+  finish.
+- Two seeds say which methods leave the plateau, not by how much one beats another; one
+  seed is an anecdote. "first > 10" is each seed's first evaluation above 10.
+- The learned graph leads the uniform one only where coverage matters (6 factors instead of
+  25) and the graph policy sees who stands where (`env.state_positions=true`); on the
+  default 25 factors a learned graph matches the uniform one (`experiments/README.md`)."""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 when docs/results.md is stale")
+    args = ap.parse_args(argv)
+    text = render()
+    if args.check:
+        same = OUT.exists() and OUT.read_text() == text
+        print("docs/results.md is current" if same else "docs/results.md is stale")
+        return 0 if same else 1
+    OUT.write_text(text)
+    print(f"wrote {OUT.relative_to(ROOT)} ({len(text)} bytes)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -184,6 +184,7 @@ def from_dict(data: dict) -> Config:
     """Typed, validated ``Config`` from a nested dict (as written to config.yaml)."""
     if not isinstance(data, dict):
         raise ConfigError("config must be a mapping of sections")
+    refuse_removed(data)
     sections = {}
     fields = {f.name: f for f in dataclasses.fields(Config)}
     for sec, value in data.items():
@@ -403,11 +404,59 @@ PREDATING: dict[str, dict[str, Any]] = {
 }
 
 
+# Settings and values that left the library (experiment variants no shipped config used):
+# a config or checkpoint that names one gets one ConfigError naming it and the commit that
+# last had it. REMOVED_KEYS holds each key's default then, the behaviour that remains: a
+# stored config (config.yaml, a checkpoint's, which hold every key) that has it at that
+# value ran as runs do now, and ``with_defaults`` drops it.
+REMOVED_AFTER = "8ef0dda"
+REMOVED_KEYS: dict[str, Any] = {
+    "algo.graph_team_draws": 4,
+    "algo.graph_team_prior": "policy",
+    "algo.graph_baseline": "batch",
+    "algo.graph_entropy_target": None,
+    "algo.graph_entropy_lr": 0.05,
+    "algo.lr_graph_pair": None,
+    "algo.hyper_condition": "state",
+}
+REMOVED_VALUES: dict[str, tuple] = {
+    "algo.graph_advantage": ("interaction", "team"),
+    "algo.graph_draws": ("chained",),
+    "algo.maxplus_variant": ("paper_code_acting",),
+}
+
+
+def refuse_removed(data: dict, *, stored: bool = False) -> None:
+    """``ConfigError`` naming every removed key (``REMOVED_KEYS``) and value
+    (``REMOVED_VALUES``) in a config dict; ``stored``: a removed key at its old default is
+    no error (``with_defaults`` drops it)."""
+    found = []
+    for dotted in (*REMOVED_KEYS, *REMOVED_VALUES):
+        sec, key = dotted.split(".")
+        section = data.get(sec)
+        if not isinstance(section, dict) or key not in section:
+            continue
+        v = section[key]
+        if dotted in REMOVED_VALUES:
+            if isinstance(v, str) and v in REMOVED_VALUES[dotted]:
+                found.append(f"value {dotted}={v!r}")
+        elif not stored or v != REMOVED_KEYS[dotted]:
+            found.append(f"key {dotted}")
+    if found:
+        raise ConfigError(
+            f"config {', '.join(found)} {'was' if len(found) == 1 else 'were'} removed after "
+            f"{REMOVED_AFTER} (an experiment variant; see experiments/log.md, Removed variants)"
+        )
+
+
 def with_defaults(stored: dict) -> dict:
     """A stored config (config.yaml, a checkpoint's) as its run ran: the keys it predates
     filled in with the behaviour from before the key (``PREDATING``), else the default (a
     setting added at its default is the old behaviour), and the settings of other
-    algorithms and envs that configs from before they owned their settings carry dropped."""
+    algorithms and envs that configs from before they owned their settings carry dropped.
+    A removed setting (``REMOVED_KEYS``, ``REMOVED_VALUES``) other than at the behaviour
+    that remains is a ``ConfigError``."""
+    refuse_removed(stored, stored=True)
     filled = copy.deepcopy(stored)
     classes = {}
     for sec in OWNED:

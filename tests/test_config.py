@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import pytest
@@ -372,3 +373,71 @@ def test_an_env_owns_its_settings():
     old = cfg.to_dict()
     old["env"]["factory"] = None
     assert C.with_defaults(old) == cfg.to_dict()
+
+
+# ----------------------------------------------------------------------------- removed settings
+
+
+def test_every_shipped_recipe_loads_and_the_learned_graph_is_its_documented_arm():
+    recipes = sorted((C.CONFIG_DIR / "recipes").glob("*.yaml"))
+    assert {p.stem for p in recipes} >= {"codes-rules", "paper-code", "learned-graph"}
+    for path in recipes:
+        load_config(path)
+    a = load_config(C.CONFIG_DIR / "recipes" / "learned-graph.yaml")
+    assert (a.algo.n_factors, a.algo.graph_draws, a.algo.graph_policy) == (6, "distinct", "learned")
+    assert (a.algo.lr_graph, a.algo.graph_advantage) == (0.0001, "marginal")
+    assert a.env.state_positions is True
+
+
+REMOVED = (
+    r"removed after 8ef0dda \(an experiment variant; see experiments/log.md, Removed variants\)"
+)
+
+
+@pytest.mark.parametrize(
+    "algo, named",
+    [
+        ({"graph_team_draws": 4}, "key algo.graph_team_draws"),
+        ({"graph_baseline": "order"}, "key algo.graph_baseline"),
+        ({"graph_entropy_target": 1.5}, "key algo.graph_entropy_target"),
+        ({"lr_graph_pair": None}, "key algo.lr_graph_pair"),
+        ({"graph_advantage": "team"}, "value algo.graph_advantage='team'"),
+        ({"graph_advantage": "interaction"}, "value algo.graph_advantage='interaction'"),
+        ({"graph_draws": "chained"}, "value algo.graph_draws='chained'"),
+        ({"maxplus_variant": "paper_code_acting"}, "value algo.maxplus_variant='paper_code_"),
+    ],
+)
+def test_a_yaml_file_naming_a_removed_setting_gets_one_error_naming_it(tmp_path, algo, named):
+    path = write(tmp_path, {"algo": algo})
+    with pytest.raises(ConfigError, match=f"^config {named}.* was {REMOVED}$"):
+        load_config(path)
+    key, value = next(iter(algo.items()))
+    with pytest.raises(ConfigError, match=REMOVED):
+        load_config(None, [f"algo.{key}={'null' if value is None else value}"])
+
+
+def test_a_stored_checkpoint_config_naming_a_removed_setting_gets_one_error(tmp_path):
+    """A stored config holds every key of its day: at the old default (the behaviour that
+    remains) a removed key is dropped, so old runs resume and load; at another value, or
+    with a removed value of a kept key, the checkpoint is refused, naming them."""
+    from learner import checkpoint as ckpt
+
+    old = C.Config().to_dict()
+    old["algo"].update(
+        graph_team_draws=4, graph_team_prior="policy", graph_baseline="batch", lr_graph_pair=None
+    )
+    old["algo"].update(graph_entropy_target=None, graph_entropy_lr=0.05)
+    assert C.with_defaults(old) == C.Config().to_dict()
+    assert from_dict(C.with_defaults(old)) == C.Config()
+    bad = copy.deepcopy(old)
+    bad["algo"].update(graph_team_draws=8, graph_draws="chained")
+    with pytest.raises(ConfigError) as e:
+        C.with_defaults(bad)
+    assert str(e.value) == (
+        "config key algo.graph_team_draws, value algo.graph_draws='chained' were removed "
+        "after 8ef0dda (an experiment variant; see experiments/log.md, Removed variants)"
+    )
+    path = tmp_path / "latest.pt"
+    ckpt.save_atomic({"format": "ddfg-checkpoint-1", "config": bad}, path)
+    with pytest.raises(ConfigError, match=REMOVED):
+        ckpt.load_algo(path)

@@ -15,7 +15,6 @@ from scipy.stats import chisquare
 from ddfg.method.graph_policy import (
     GraphPolicy,
     adjacency_from_groups,
-    chained_set_log_prob,
     distinct_set_log_prob,
     draw_factor_graph,
     draws_log_prob,
@@ -24,11 +23,9 @@ from ddfg.method.graph_policy import (
     factor_orders,
     group_factors,
     most_probable_sets,
-    sample_chained_factor_graph,
     sample_distinct_factor_graph,
     sample_factor_graph,
     set_log_prob,
-    set_log_prob_inclusion_exclusion,
     top_agents,
 )
 
@@ -95,6 +92,30 @@ def pooled_chisquare(observed: np.ndarray, expected: np.ndarray, min_expected: f
     if exp[-1] == 0:
         obs, exp = obs[:-1], exp[:-1]
     return chisquare(obs, exp)
+
+
+def set_log_prob_inclusion_exclusion(probs, adjacency, max_order: int) -> torch.Tensor:
+    """Cross-check of ``set_log_prob`` by inclusion-exclusion, in float64.
+
+    P(support = G) = sum_{S subset G} (-1)^{|G|-|S|} (sum_{i in S} p_i)^Dmax.
+    probs: Tensor[B, N, M]; adjacency: BoolTensor[B, N, M] -> float64 Tensor[B, M]
+    (log; -inf for empty sets, sets larger than ``max_order`` and zero results). Subject to
+    cancellation error for small probabilities; compare in probability space.
+    """
+    p = probs.double().transpose(1, 2)  # [B, M, N]
+    b, n, m = probs.shape
+    k = min(max_order, n)
+    orders = factor_orders(adjacency)
+    members_p = p.gather(2, factor_agents(adjacency, k))  # [B, M, k]
+    out = torch.zeros(b, m, dtype=torch.float64, device=probs.device)
+    for d in range(1, k + 1):
+        masks = torch.tensor(
+            list(itertools.product((0.0, 1.0), repeat=d)), dtype=torch.float64, device=p.device
+        )  # [2^d, d]
+        signs = (-1.0) ** (d - masks.sum(1))
+        val = ((members_p[..., :d] @ masks.T) ** max_order * signs).sum(-1)
+        out = torch.where(orders == d, val, out)
+    return out.clamp_min(0.0).log()
 
 
 # ----------------------------------------------------------------------------- sampling
@@ -548,150 +569,6 @@ def test_distinct_set_log_prob_is_stable_for_a_dominant_agent():
     want = brute_force_distinct_probs(p, 3)
     assert math.exp(got[0].item()) == pytest.approx(want[(0, 1, 2)], rel=1e-4)
     assert torch.isfinite(got).all()
-
-
-# ----------------------------------------------------------------------------- chained draws
-
-
-def brute_force_chained_probs(p: list[float], pair: np.ndarray, dmax: int) -> dict:
-    """P(set) of dmax chained draws, by walking every draw sequence: each draw from the
-    agents not drawn yet, with weight p_i * exp(sum of pair[i, k] over the drawn k)."""
-    out: dict[tuple[int, ...], float] = {}
-    positive = [i for i, pi in enumerate(p) if pi > 0]
-    k = min(dmax, len(positive))
-    for seq in itertools.permutations(positive, k):
-        prob = 1.0
-        for t, i in enumerate(seq):
-            w = {j: p[j] * math.exp(sum(pair[j, d] for d in seq[:t])) for j in positive}
-            prob *= w[i] / sum(v for j, v in w.items() if j not in seq[:t])
-        key = tuple(sorted(seq))
-        out[key] = out.get(key, 0.0) + prob
-    return out
-
-
-def random_pair(n: int, seed: int, scale: float = 1.5) -> np.ndarray:
-    a = np.random.default_rng(seed).normal(0.0, scale, (n, n))
-    return a + a.T
-
-
-@settings(max_examples=60, deadline=None)
-@given(probs_and_order(), st.integers(0, 10_000))
-def test_chained_set_log_prob_matches_brute_force(case, seed):
-    p, dmax = case
-    n = len(p)
-    sets = all_sets(n, dmax)
-    pair = random_pair(n, seed)
-    logp = chained_set_log_prob(
-        column_probs(p, len(sets)), torch.tensor(pair)[None], sets_to_adjacency(sets, n), dmax
-    )
-    want = brute_force_chained_probs(p, pair, dmax)
-    got = np.exp(logp[0].numpy())
-    for s_, g in zip(sets, got):
-        assert g == pytest.approx(want.get(s_, 0.0), rel=1e-9, abs=1e-12), s_
-    assert got.sum() == pytest.approx(1.0, rel=1e-9)
-
-
-def test_chained_draws_without_a_pair_term_are_the_distinct_draws():
-    p = column_probs(PROBS_5, 10)
-    sets = [s for s in all_sets(5, 3) if len(s) == 3]
-    adj = sets_to_adjacency(sets, 5)
-    zero = torch.zeros(1, 5, 5, dtype=torch.float64)
-    torch.testing.assert_close(
-        chained_set_log_prob(p[..., : len(sets)], zero, adj, 3),
-        distinct_set_log_prob(p[..., : len(sets)], adj, 3),
-    )
-    probs = column_probs(PROBS_5, 500, torch.float32)
-    gen = torch.Generator().manual_seed(3)
-    assert torch.equal(
-        draw_factor_graph(probs, 3, "chained", gen),
-        draw_factor_graph(probs, 3, "distinct", torch.Generator().manual_seed(3)),
-    )  # no pair: the very distinct sampler
-
-
-@pytest.mark.parametrize("dmax, seed", [(2, 0), (3, 1)])
-def test_chained_draws_match_their_log_prob_and_are_not_the_distinct_law(dmax, seed):
-    n_samples = 60_000
-    pair = torch.tensor(random_pair(5, seed), dtype=torch.float32)[None].expand(n_samples, 5, 5)
-    probs = column_probs(PROBS_5, 1, torch.float32).expand(n_samples, 5, 1)
-    gen = torch.Generator().manual_seed(seed)
-    adj = sample_chained_factor_graph(probs, pair, dmax, generator=gen)
-    assert (factor_orders(adj) == dmax).all()
-    sets, counts = full_set_counts(adj, 5, dmax)
-    adj_sets = sets_to_adjacency(sets, 5)
-    probs_sets = column_probs(PROBS_5, len(sets))
-    exact = draws_log_prob(probs_sets, adj_sets, dmax, "chained", pair=pair[:1].double())
-    assert pooled_chisquare(counts, np.exp(exact[0].numpy()) * n_samples).pvalue > 1e-3
-    wrong = np.exp(distinct_set_log_prob(probs_sets, adj_sets, dmax)[0].numpy())
-    assert pooled_chisquare(counts, wrong * n_samples).pvalue < 1e-6
-
-
-def test_chained_draws_skip_dead_agents_and_score_invalid_sets_with_finite_gradients():
-    probs = torch.tensor([0.5, 0.0, 0.3, 0.2])[None, :, None].expand(300, 4, 1)
-    pair = torch.tensor(random_pair(4, 2), dtype=torch.float32)[None].expand(300, 4, 4)
-    adj = sample_chained_factor_graph(probs, pair, 3, torch.Generator().manual_seed(0))
-    assert not adj[:, 1].any() and (factor_orders(adj) == 3).all()
-    p = torch.tensor([0.5, 0.0, 0.3, 0.2], dtype=torch.float64, requires_grad=True)
-    q = torch.tensor(random_pair(4, 5), requires_grad=True)
-    sets = [(0,), (0, 2), (0, 1, 2), (0, 2, 3), (0, 1, 2, 3)]
-    logp = chained_set_log_prob(
-        p[None, :, None].expand(1, 4, len(sets)), q[None], sets_to_adjacency(sets, 4), 3
-    )[0]
-    assert torch.isinf(logp[[0, 1, 2, 4]]).all() and logp[3].item() == pytest.approx(0.0)
-    torch.where(torch.isinf(logp), 0.0, logp).sum().backward()
-    assert torch.isfinite(p.grad).all() and torch.isfinite(q.grad).all()
-
-
-def test_the_greedy_chain_is_the_top_k_without_a_pair_and_argmaxes_with_one():
-    torch.manual_seed(5)
-    probs = torch.softmax(torch.randn(4, 6, 5), dim=1)
-    zero = torch.zeros(4, 6, 6)
-    chain = sample_chained_factor_graph(probs, zero, 3, greedy=True)
-    assert torch.equal(chain, top_agents(probs, 3))
-    pair = torch.tensor(random_pair(6, 9), dtype=torch.float32)[None].expand(4, 6, 6)
-    chain = sample_chained_factor_graph(probs, pair, 3, greedy=True)
-    logp = probs.log()
-    for b in range(4):
-        for j in range(5):
-            drawn: list[int] = []
-            for _ in range(3):  # each step the best logit among the agents left
-                score = [
-                    logp[b, i, j] + sum(pair[b, i, d] for d in drawn) if i not in drawn else -1e9
-                    for i in range(6)
-                ]
-                drawn.append(int(np.argmax(score)))
-            assert set(chain[b, :, j].nonzero().flatten().tolist()) == set(drawn)
-
-
-def test_a_pair_term_that_favours_neighbours_makes_factors_local():
-    """The point of chained draws: agents on a line, a pair score that rewards closeness;
-    the chained factors' agents stand far closer together than the distinct ones'."""
-    n, m = 9, 2000
-    pos = torch.arange(n, dtype=torch.float32)
-    pair = (-(pos[:, None] - pos[None]).abs() * 2.0)[None].expand(1, n, n)
-    probs = torch.full((1, n, m), 1.0 / n)
-    spread = {}
-    for name, q in (("distinct", None), ("chained", pair)):
-        adj = draw_factor_graph(probs, 3, "chained", torch.Generator().manual_seed(0), q)
-        where = torch.where(adj[0].T, pos, torch.nan)  # [M, N]
-        spread[name] = (where.nan_to_num(-1).amax(1) - where.nan_to_num(99).amin(1)).mean()
-    assert spread["chained"] < 0.5 * spread["distinct"]
-
-
-def test_graph_policy_pair_scores_start_at_zero_are_symmetric_and_learn():
-    torch.manual_seed(4)
-    pol = GraphPolicy(5, 3, 8, 6, agent_features=4, pair=True)
-    hidden = torch.randn(2, 5, 8)
-    x = torch.randn(2, 5, 4)
-    assert torch.equal(pol.pair_scores(hidden, x), torch.zeros(2, 5, 5))
-    with torch.no_grad():
-        pol.pair_w.normal_()
-    q = pol.pair_scores(hidden, x)
-    torch.testing.assert_close(q, q.transpose(1, 2))
-    assert (q.diagonal(dim1=1, dim2=2) == 0).all() and (q != 0).sum() == 2 * 20
-    q.sum().backward()
-    assert pol.pair_w.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="no pair term"):
-        GraphPolicy(5, 3, 8, 6).pair_scores(hidden)
 
 
 @pytest.mark.parametrize("seed", range(6))

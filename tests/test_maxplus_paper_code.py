@@ -7,7 +7,8 @@ import itertools
 
 import torch
 
-from ddfg.method.maxplus import FactorGraph, evaluate, max_plus, max_plus_paper_code
+from ddfg.method.maxplus import FactorGraph, evaluate, max_plus
+from ddfg.method.maxplus_paper_code import max_plus_paper_code
 
 
 def _pair_graph(avail=None):
@@ -58,22 +59,14 @@ def test_actions_are_available_and_value_is_their_joint_value():
         assert value[b].item() <= best + 1e-4
 
 
-def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
+def test_paper_code_variant_chooses_every_joint_action_with_the_released_rule():
     from ddfg import config as C
     from ddfg.algos.ddfg import DDFGPolicy
     from ddfg.envs.registry import env_spec
     from ddfg.method.graph_policy import sample_factor_graph
 
-    cfg = C.load_config(
-        None,
-        [
-            "env.grid_size=5",
-            "env.n_agents=6",
-            "env.n_prey=2",
-            "algo.maxplus_variant=paper_code_acting",
-            "algo.cp_root=false",
-        ],
-    )
+    overrides = ["env.grid_size=5", "env.n_agents=6", "env.n_prey=2", "algo.cp_root=false"]
+    cfg = C.load_config(None, [*overrides, "algo.maxplus_variant=paper_code"])
     spec = env_spec(cfg)
     torch.manual_seed(0)
     net = DDFGPolicy(cfg, spec)
@@ -89,5 +82,4 @@ def test_paper_code_acting_uses_the_variant_only_where_actions_are_chosen():
     exact, _ = max_plus(f.graph(avail), iterations=4)
     paper, _ = max_plus_paper_code(f.graph(avail), iterations=4)
     assert not torch.equal(exact, paper)  # the two rules differ on these raw products
-    assert torch.equal(net.greedy(f, avail), exact)  # the learner's targets: ours
-    assert torch.equal(net.greedy(f, avail, acting=True), paper)  # the actors' choice
+    assert torch.equal(net.greedy(f, avail), paper)  # actors, evaluation and targets alike

@@ -48,11 +48,11 @@ from ddfg.method.graph_policy import (
     factor_entropy,
     mode_sets,
     most_probable_sets,
-    sample_chained_factor_graph,
     top_agents,
     uniform_probs,
 )
-from ddfg.method.maxplus import max_plus, max_plus_paper_code
+from ddfg.method.maxplus import max_plus
+from ddfg.method.maxplus_paper_code import max_plus_paper_code
 from ddfg.method.networks import AgentRNN, FactorHeads, ValueHeads
 from ddfg.schedule import linear
 
@@ -69,19 +69,15 @@ class DDFGSettings(MaxPlusSettings):
     """Sampled factors M; null means floor(C(N, Dmax) * factor_fraction)."""
     factor_fraction: float = 0.3
     qtot_scaling: Literal["mean", "sum"] = "mean"
-    maxplus_variant: Literal["exact", "paper_code", "paper_code_acting"] = "exact"
+    maxplus_variant: Literal["exact", "paper_code"] = "exact"
     """exact: our max-plus (variable messages first, masked, anytime from the utilities) |
-    paper_code: the released code's (factor messages first over all partner actions, anytime
-    from iteration 1; torch: the learner is ~6x slower) | paper_code_acting: that variant
-    where actors and evaluation choose actions, ours in the learner's targets."""
-    hyper_condition: Literal["state", "obs_embed"] = "state"
+    paper_code: the released code's (``ddfg.method.maxplus_paper_code``: factor messages
+    first over all partner actions, anytime from iteration 1; torch: the learner is ~6x
+    slower), in the actors, evaluation and the learner's targets alike."""
     hyper_hidden: int = 64
     graph_embed: int = 32
     lr_v: float = 5e-4
     lr_graph: float = 1e-5
-    lr_graph_pair: float | None = None
-    """graph_draws=chained: the pair term's learning rate (null: lr_graph). Its zero start
-    and one-hot features make it slow at lr_graph."""
     graph_init_gain: float = 0.0
     """Learned graph policy: its logit layer's default init times this; 0 = exactly uniform
     at the start (the paper's code: 0.01, near-uniform and state-dependent)."""
@@ -93,44 +89,18 @@ class DDFGSettings(MaxPlusSettings):
     ppo_clip: float = 0.2
     ppo_epochs: int = 10
     entropy_coef: float = 0.01
-    graph_entropy_target: float | None = None
-    """null: the entropy bonus weighs entropy_coef throughout. A number: a per-factor
-    entropy target (nats; uniform over 9 agents is 2.197): the weight starts at
-    entropy_coef and after each graph update moves by exp(graph_entropy_lr * (target -
-    entropy)), so the graph policy may sharpen only as far as the target (against the
-    collapse of docs/fidelity.md §4.2)."""
-    graph_entropy_lr: float = 0.05
-    graph_draws: Literal["replacement", "distinct", "chained"] = "replacement"
+    graph_draws: Literal["replacement", "distinct"] = "replacement"
     """How each factor draws its Dmax agents: with replacement (the paper: orders 1..Dmax,
     the quasi-multinomial) | distinct (without replacement: every factor has min(Dmax,
-    alive) agents, so a learned graph chooses whom to group and cannot drift to low orders)
-    | chained (distinct, each later draw leaning toward the agents already drawn by a
-    learned pair score of their own features, e.g. ``env.state_positions``; zero at first,
-    so it starts as distinct): exact set probabilities in every case."""
-    graph_baseline: Literal["batch", "order"] = "batch"
-    """What the graph update's per-factor GAE is centred on: the batch mean | the mean over
-    the factors of the same order (no preference for an order by its heads' scale)."""
-    graph_advantage: Literal["value", "interaction", "marginal", "team"] = "value"
+    alive) agents, so a learned graph chooses whom to group and cannot drift to low orders;
+    recipes/learned-graph.yaml): exact set probabilities in both cases."""
+    graph_advantage: Literal["value", "marginal"] = "value"
     """What the graph update rewards a sampled factor for: value (the paper: per-factor GAE
-    of Q_j at the greedy joint action minus V_j) | interaction (its table's interaction
-    strength, ``Factors.interaction``, standardised over the batch: sets whose agents'
-    payoff is not a sum of one-agent terms, which only a factor can represent) | marginal
-    (what the factor adds to the team's choice, ``marginal_contributions``: Q_tot at the
-    greedy joint action minus Q_tot at the one max-plus picks without that factor,
-    standardised over the batch; a factor whose agents need no coordination, or that
-    repeats a set another factor already holds, changes little and scores about 0) |
-    team (one advantage for the whole graph, every factor of it alike, ``team_advantages``:
-    how good the graph's greedy joint action is by graph_team_draws fresh graphs' Q_tot,
-    against the choices of those graphs: the graph is paid for the team's choice it leads
-    to, never a factor for its own share)."""
-    graph_team_draws: int = 4
-    """graph_advantage=team: fresh graphs drawn per step (K >= 2) to score joint actions
-    with and to baseline on (K more max-plus runs per step)."""
-    graph_team_prior: Literal["policy", "uniform"] = "policy"
-    """graph_advantage=team: where the fresh graphs come from: the graph policy now | the
-    uniform graph (a judge that does not follow the policy: with the policy's own graphs
-    as judges, a set it favours grades the choices that favour it, and the graph
-    collapses onto repeats, docs/fidelity.md §4.14)."""
+    of Q_j at the greedy joint action minus V_j) | marginal (what the factor adds to the
+    team's choice, ``marginal_contributions``: Q_tot at the greedy joint action minus Q_tot
+    at the one max-plus picks without that factor, standardised over the batch; a factor
+    whose agents need no coordination, or that repeats a set another factor already holds,
+    changes little and scores about 0; recipes/learned-graph.yaml)."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -177,17 +147,9 @@ class DDFGSettings(MaxPlusSettings):
         self.need(self.factor_fraction > 0, "factor_fraction", "must be > 0")
         self.need(self.graph_init_gain >= 0, "graph_init_gain", "must be >= 0")
         self.need(self.graph_train_start >= 0, "graph_train_start", "must be >= 0")
-        target = self.graph_entropy_target
-        self.need(target is None or target >= 0, "graph_entropy_target", "must be null or >= 0")
-        self.need(self.graph_entropy_lr > 0, "graph_entropy_lr", "must be > 0")
-        self.need(self.graph_team_draws >= 2, "graph_team_draws", "must be >= 2")
-        ok = self.entropy_coef > 0 or target is None
-        self.need(ok, "entropy_coef", "must be > 0 with graph_entropy_target")
         self.need(0 <= self.gae_lambda <= 1, "gae_lambda", "must be in [0, 1]")
         for k in ("lr_v", "lr_graph"):
             self.need(getattr(self, k) > 0, k, "learning rates must be > 0")
-        ok = self.lr_graph_pair is None or self.lr_graph_pair > 0
-        self.need(ok, "lr_graph_pair", "must be null or > 0")
         self.need(0 < self.td_over_weight <= 10, "td_over_weight", "must be in (0, 10]")
         finish = self.td_over_weight_finish
         ok = finish is None or 0 < finish <= 10
@@ -210,7 +172,6 @@ class DDFGPolicy(RecurrentPolicy):
         self.max_order, self.scaling, self.kind = a.max_order, a.qtot_scaling, a.graph_policy
         self.iterations, self.damping = a.maxplus_iterations, a.maxplus_damping
         self.maxplus_variant = a.maxplus_variant
-        self.hyper_condition = a.hyper_condition
         self.eval_graph = cfg.eval.graph
         self.draws = a.graph_draws  # (config validation refuses it with most_probable / mode)
         self.rnn = AgentRNN.of(a, spec)
@@ -226,33 +187,26 @@ class DDFGPolicy(RecurrentPolicy):
             self.n_factors = a.factor_count(N)
         self.graph = None
         if self.kind in ("learned", "random"):
-            cond_dim = spec.state_dim if a.hyper_condition == "state" else N * a.hidden_dim
             self.graph = GraphPolicy(
                 N,
                 self.n_factors,
                 a.hidden_dim,
-                cond_dim,
+                spec.state_dim,
                 hyper_hidden=a.hyper_hidden,
                 embed_dim=a.graph_embed,
                 kind=self.kind,
                 init_gain=a.graph_init_gain,
                 agent_features=spec.agent_state_features,
-                pair=a.graph_draws == "chained",
             )
 
     def initial_state(self, batch: int) -> Tensor:
         return self.rnn.initial_state(batch)
 
-    def condition(self, h: Tensor, state: Tensor) -> Tensor:
-        """Hypernetwork input: the global state (paper) or the agents' hidden states."""
-        if self.hyper_condition == "state":
-            return state.float()
-        return h.detach().reshape(h.shape[0], -1)
-
     def graph_probs(self, h: Tensor, state: Tensor, alive: Tensor) -> Tensor:
         """probs [G, N, M] of the learned/random graph policy; h [G, N, H], state [G, S]
-        (its last N x F entries are the agents' own features when the env has them)."""
-        return self.graph(h.detach(), self.condition(h, state), alive, self._agent_x(h, state))
+        (its last N x F entries are the agents' own features when the env has them); the
+        hypernetwork is conditioned on the global state (the paper)."""
+        return self.graph(h.detach(), state.float(), alive, self._agent_x(h, state))
 
     def _agent_x(self, h: Tensor, state: Tensor) -> Tensor | None:
         """The agents' own features [G, N, F]: the state's last N x F entries (or None)."""
@@ -260,12 +214,6 @@ class DDFGPolicy(RecurrentPolicy):
         if not F:
             return None
         return state[:, state.shape[1] - h.shape[1] * F :].reshape(*h.shape[:2], F).float()
-
-    def graph_pair(self, h: Tensor, state: Tensor) -> Tensor | None:
-        """The chained draws' pair term [G, N, N] (None: no such term, distinct draws)."""
-        if self.graph is None or not self.graph.has_pair:
-            return None
-        return self.graph.pair_scores(h.detach(), self._agent_x(h, state))
 
     def sample_graph(
         self,
@@ -283,42 +231,36 @@ class DDFGPolicy(RecurrentPolicy):
                 self.fixed_adj if self.kind == "full" else torch.zeros(N, 0, dtype=torch.bool)
             ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
-        pair = None
         if greedy and self.eval_graph == "uniform":
             # the same Q under a uniform graph: what the learned graph adds, at one checkpoint
             probs = uniform_probs(alive, self.n_factors)
         else:
-            probs, pair = self.graph_probs(h, state, alive), self.graph_pair(h, state)
+            probs = self.graph_probs(h, state, alive)
         if greedy and self.eval_graph == "most_probable":
             adj = most_probable_sets(probs, self.max_order)
         elif greedy and self.eval_graph == "mode":
             adj = mode_sets(probs, self.max_order)
-        elif greedy and self.eval_graph == "topk" and pair is not None:  # the greedy chain
-            adj = sample_chained_factor_graph(probs, pair, self.max_order, generator, greedy=True)
         elif greedy and self.eval_graph == "topk":
             adj = top_agents(probs, self.max_order, generator=generator)
         else:
-            adj = draw_factor_graph(probs, self.max_order, self.draws, generator, pair)
-        return adj, draws_log_prob(probs, adj, self.max_order, self.draws, pair=pair)
+            adj = draw_factor_graph(probs, self.max_order, self.draws, generator)
+        return adj, draws_log_prob(probs, adj, self.max_order, self.draws)
 
     def factors(self, h: Tensor, adjacency: Tensor, heads: FactorHeads | None = None) -> Factors:
         return build_factors(
             heads or self.heads, h, adjacency, max_order=self.max_order, scaling=self.scaling
         )
 
-    def greedy(
-        self, f: Factors, avail: Tensor, *, acting: bool = False, bias: Tensor | None = None
-    ) -> Tensor:
-        """Joint actions by max-plus; ``acting``: for the actors' (and evaluation's) choice,
-        where ``maxplus_variant=paper_code_acting`` uses the released code's variant;
-        ``bias`` [B, A]: exploration's per-episode action bias (``relative_action_bias``)."""
+    def greedy(self, f: Factors, avail: Tensor, *, bias: Tensor | None = None) -> Tensor:
+        """Joint actions by max-plus (``maxplus_variant``, the same rule for the actors',
+        evaluation's and the learner's choices); ``bias`` [B, A]: exploration's per-episode
+        action bias (``relative_action_bias``)."""
         graph = f.graph(avail)
         if bias is not None:
             graph = replace(
                 graph, unary=graph.unary + relative_action_bias(graph.unary, avail, bias)
             )
-        v = self.maxplus_variant
-        if v == "paper_code" or (acting and v == "paper_code_acting"):
+        if self.maxplus_variant == "paper_code":
             actions, _ = max_plus_paper_code(graph, iterations=self.iterations)
             return actions
         actions, _ = max_plus(graph, iterations=self.iterations, damping=self.damping)
@@ -326,7 +268,7 @@ class DDFGPolicy(RecurrentPolicy):
 
     def decide(self, h, state, avail, alive, *, epsilon, greedy_graph, generator, action_bias=None):
         adj, logp = self.sample_graph(h, state, alive, greedy=greedy_graph, generator=generator)
-        actions = self.greedy(self.factors(h, adj), avail, acting=True, bias=action_bias)
+        actions = self.greedy(self.factors(h, adj), avail, bias=action_bias)
         return epsilon_greedy(actions, avail, epsilon, generator), adj, logp
 
 
@@ -377,28 +319,13 @@ def v_loss(
     return masked_mean((v.reshape(B, T1)[:, :T] - y_v).pow(2), batch.mask.float())
 
 
-def factor_advantages(
-    q_j: Tensor, v_j: Tensor, mask: Tensor, discount: float, order: Tensor | None = None
-) -> Tensor:
+def factor_advantages(q_j: Tensor, v_j: Tensor, mask: Tensor, discount: float) -> Tensor:
     """Standardised per-factor GAE: q_j, v_j [B, T, M] (factor j's Q at the greedy joint
     action and its V), mask [B, T] -> advantages [B, T, M] with mean 0 and std 1 over
-    the valid steps (``discount`` = gamma * lambda).
-
-    ``order`` [B, T, M] (each sampled factor's count of distinct agents): centre each
-    factor's GAE on the mean over the valid factors of its own order instead of the batch
-    mean (then scale by the std of the result). A factor's Q at the greedy joint action
-    differs by its order and its V does not follow, so with one baseline the update favours
-    the draws that repeat an agent for their order alone (scripts/graph_advantages.py)."""
+    the valid steps (``discount`` = gamma * lambda)."""
     adv = gae(q_j - v_j, mask, discount)
     valid = mask.unsqueeze(-1).expand_as(adv)
-    if order is None:
-        adv = adv - masked_mean(adv, valid)
-    else:
-        base, keep = torch.zeros_like(adv), valid > 0
-        for d in order[keep].unique().tolist():
-            sel = keep & (order == d)
-            base = torch.where(sel, adv[sel].mean(), base)
-        adv = adv - base
+    adv = adv - masked_mean(adv, valid)
     std = (masked_mean(adv.pow(2), valid)).sqrt()
     return adv / (std + 1e-8)
 
@@ -419,28 +346,6 @@ def marginal_contributions(f: Factors, greedy, avail: Tensor) -> Tensor:
     u_loo = greedy(f.leave_one_out(), avail.repeat_interleave(M, 0))
     whole = f.rows(torch.arange(G, device=avail.device).repeat_interleave(M))
     return f.value_at(u).unsqueeze(-1) - whole.value_at(u_loo).reshape(G, M)
-
-
-@torch.no_grad()
-def team_advantages(u: Tensor, alt: list[Factors], u_alt: list[Tensor]) -> Tensor:
-    """The whole graph's advantage for the joint action it leads to: u Long[G, N] (the
-    greedy joint action of each of G stored graphs), alt: K >= 2 Factors of fresh graphs
-    for the same G steps, u_alt: their greedy joint actions (K x Long[G, N]) -> [G].
-
-    A joint action is scored by Q_tot averaged over the fresh graphs that did not choose it
-    (so the graph that picked it never grades it): u by all K, u_alt[k] by the other K - 1.
-    The advantage is u's score minus the mean score of the K alternatives' choices: > 0
-    where this graph's choice beats what graphs drawn from the policy pick, by their own
-    consensus value, and 0 in expectation for a graph drawn from the policy."""
-    K = len(alt)
-    if K < 2 or len(u_alt) != K:
-        raise ValueError(f"team_advantages needs K >= 2 fresh graphs and their choices, got {K}")
-    # score[k, j]: graph k's Q_tot at choice j (j = 0: the stored graph's, j > 0: fresh ones)
-    score = torch.stack([torch.stack([fk.value_at(x) for x in (u, *u_alt)]) for fk in alt])
-    own = score[:, 0].mean(0)
-    fresh = score[:, 1:]  # [K scorer, K chooser, G]
-    others = (fresh.sum(0) - fresh.diagonal(dim1=0, dim2=1).T) / (K - 1)  # [K chooser, G]
-    return own - others.mean(0)
 
 
 def acted_steps(batch: Batch) -> Tensor:
@@ -471,7 +376,6 @@ def graph_loss(
     entropy_coef: float,
     draws: str = "replacement",
     members: Tensor | None = None,
-    pair: Tensor | None = None,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """PPO's clipped objective on the exact set-probability ratio of each sampled factor,
     minus an entropy bonus -> (loss, {"pg", "entropy", "ratio_dev"} detached), all means
@@ -480,8 +384,8 @@ def graph_loss(
     probs [R, N, M] (the graph policy now), adjacency Bool[R, N, M] (sampled), old_logp
     [R, M] (at sampling), adv [R, M]: the valid (acted-on) steps only, so that no epoch
     spends the hypernetwork on padding. ``members``: ``factor_agents(adjacency, Dmax)``,
-    the same for every epoch. ``pair`` [R, N, N]: the chained draws' pair term now."""
-    logp = draws_log_prob(probs, adjacency, max_order, draws, members=members, pair=pair)
+    the same for every epoch."""
+    logp = draws_log_prob(probs, adjacency, max_order, draws, members=members)
     ratio = torch.exp(logp - old_logp)
     clipped = ratio.clamp(1 - clip, 1 + clip)
     pg = -torch.min(ratio * adv, clipped * adv).mean()
@@ -524,15 +428,9 @@ class DDFG(Algorithm):
             self.v_opt = torch.optim.Adam(self.vheads.parameters(), lr=a.lr_v, eps=a.adam_eps)
         self.g_opt = None
         if self.net.graph is not None and self.net.kind == "learned":
-            g = self.net.graph
-            rest = [p for n, p in g.named_parameters() if n != "pair_w"]
-            groups = [{"params": rest}]
-            if g.has_pair:
-                groups.append({"params": [g.pair_w], "lr": a.lr_graph_pair or a.lr_graph})
-            self.g_opt = torch.optim.Adam(groups, lr=a.lr_graph, eps=a.adam_eps)
+            params = self.net.graph.parameters()
+            self.g_opt = torch.optim.Adam(params, lr=a.lr_graph, eps=a.adam_eps)
         self.uses_graph_buffer = self.g_opt is not None
-        # the entropy bonus's weight, adapted towards graph_entropy_target when one is set
-        self.entropy_coef = a.entropy_coef
         self._q_params = q_params
         self.last_target_update = 0
         w1 = a.td_over_weight if a.td_over_weight_finish is None else a.td_over_weight_finish
@@ -634,38 +532,16 @@ class DDFG(Algorithm):
         return h, q_j, v_j
 
     @torch.no_grad()
-    def _factor_scores(self, h: Tensor, f: Factors, heads: FactorHeads, batch: Batch) -> Tensor:
-        """What ``graph_advantage`` interaction | marginal | team pays each stored factor,
-        before standardising: h [B*(T+1), N, H], f their factors -> [B*(T+1), M] (0 at the
-        steps not acted on, for marginal and team). Team's fresh graphs are drawn from
-        ``graph_team_prior`` (torch's global generator)."""
-        a = self.cfg.algo
-        if a.graph_advantage == "interaction":
-            return f.interaction()
+    def _marginal_scores(self, f: Factors, batch: Batch) -> Tensor:
+        """What ``graph_advantage=marginal`` pays each stored factor, before standardising:
+        f the factors of the B*(T+1) stored graphs -> [B*(T+1), M] (0 at the steps not
+        acted on)."""
         B, T1, N = batch.obs.shape[:3]
         M = batch.adjacency.shape[-1]
         rows = acted_steps(batch).nonzero().squeeze(1)
         fr, avail = f.rows(rows), batch.avail.reshape(B * T1, N, -1)[rows]
-        out = torch.zeros(B * T1, M, dtype=h.dtype, device=h.device)
-        if a.graph_advantage == "marginal":
-            out[rows] = marginal_contributions(fr, self.net.greedy, avail)
-            return out
-        hr = h[rows]
-        if a.graph_team_prior == "uniform":
-            probs = uniform_probs(batch.alive.reshape(B * T1, N)[rows], self.net.n_factors)
-            pair = None
-        else:
-            state = batch.state.reshape(B * T1, -1)[rows]
-            probs = self.net.graph_probs(hr, state, batch.alive.reshape(B * T1, N)[rows])
-            pair = self.net.graph_pair(hr, state)
-        alt = [  # (a uniform prior has no pair term: chained draws are then distinct ones)
-            self.net.factors(
-                hr, draw_factor_graph(probs, self.net.max_order, a.graph_draws, pair=pair), heads
-            )
-            for _ in range(a.graph_team_draws)
-        ]
-        u_alt = [self.net.greedy(x, avail) for x in alt]
-        out[rows] = team_advantages(self.net.greedy(fr, avail), alt, u_alt).unsqueeze(-1)
+        out = torch.zeros(B * T1, M, dtype=f.unary_cp.dtype, device=f.unary_cp.device)
+        out[rows] = marginal_contributions(fr, self.net.greedy, avail)
         return out
 
     def graph_update(self, batch: Batch, q_nets=None) -> dict[str, float]:
@@ -681,13 +557,12 @@ class DDFG(Algorithm):
         if a.graph_advantage == "value":
             h, q_j, v_j = self.factor_values(batch, q_nets)
             with torch.no_grad():
-                order = batch.adjacency[:, :T].sum(-2) if a.graph_baseline == "order" else None
-                adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda, order)
-        else:
+                adv = factor_advantages(q_j, v_j, mask, a.gamma * a.gae_lambda)
+        else:  # marginal
             rnn, heads, _ = q_nets or (self.net.rnn, self.net.heads, self.vheads)
             with torch.no_grad():
                 h, _, f = self._factors(rnn, heads, batch)
-                scores = self._factor_scores(h, f, heads, batch)
+                scores = self._marginal_scores(f, batch)
                 adv = standardised(scores.reshape(B, T1, -1)[:, :T], mask)
         with torch.no_grad():
             # the valid steps as rows, once: the epochs never touch padding or step T
@@ -700,7 +575,7 @@ class DDFG(Algorithm):
         stats = {}
         distinct = distinct_share(adj)
         for _ in range(a.ppo_epochs):
-            probs, pair = self.net.graph_probs(h, state, alive), self.net.graph_pair(h, state)
+            probs = self.net.graph_probs(h, state, alive)
             loss, parts = graph_loss(
                 probs,
                 adj,
@@ -708,10 +583,9 @@ class DDFG(Algorithm):
                 adv,
                 max_order=self.net.max_order,
                 clip=a.ppo_clip,
-                entropy_coef=self.entropy_coef,
+                entropy_coef=a.entropy_coef,
                 draws=a.graph_draws,
                 members=members,
-                pair=pair,
             )
             self.g_opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -722,13 +596,8 @@ class DDFG(Algorithm):
                 "graph_entropy": parts["entropy"].item(),
                 "graph_ratio_dev": parts["ratio_dev"].item(),
             }
-        if a.graph_entropy_target is not None:
-            gap = a.graph_entropy_target - stats["graph_entropy"]
-            self.entropy_coef *= math.exp(a.graph_entropy_lr * gap)
-        stats["graph_entropy_coef"] = self.entropy_coef
+        stats["graph_entropy_coef"] = a.entropy_coef
         stats["graph_distinct"] = distinct
-        if pair is not None:  # how far the chained draws lean (0: the distinct draw)
-            stats["graph_pair_rms"] = pair.detach().pow(2).mean().sqrt().item()
         return stats
 
     def state_dict(self) -> dict:
@@ -744,7 +613,6 @@ class DDFG(Algorithm):
             out["v_opt"] = self.v_opt.state_dict()
         if self.g_opt is not None:
             out["g_opt"] = self.g_opt.state_dict()
-            out["entropy_coef"] = self.entropy_coef
         return out
 
     def load_state_dict(self, state: dict) -> None:
@@ -757,8 +625,4 @@ class DDFG(Algorithm):
             load_optimizer(self.v_opt, state["v_opt"])
         if self.g_opt is not None:
             load_optimizer(self.g_opt, state["g_opt"])
-            # an adapted weight (graph_entropy_target) goes on from where it was; a constant
-            # one is the config's (a resume or branch with a new algo.entropy_coef)
-            if self.cfg.algo.graph_entropy_target is not None and "entropy_coef" in state:
-                self.entropy_coef = float(state["entropy_coef"])
         self.last_target_update = int(state["last_target_update"])

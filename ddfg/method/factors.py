@@ -55,27 +55,6 @@ class Factors:
             out.scatter_add_(1, idx, vals * g.valid)
         return out[:, : self.n_factors]
 
-    @torch.no_grad()
-    def interaction(self) -> Tensor:
-        """Each sampled factor's interaction strength -> ``[G, M]`` (0 if absent or of order
-        1): the root mean square of its scaled table once its main effects are removed
-        (the table minus its best additive fit mu + sum_i m_i(u_i), over all A^d joint
-        actions). The identity factors already hold what is additive; a factor adds to
-        Q_tot only what its agents do *jointly* (``algo.graph_advantage=interaction``)."""
-        G = self.unary_cp.shape[0]
-        out = torch.zeros(
-            G, self.n_factors + 1, dtype=self.unary_cp.dtype, device=self.unary_cp.device
-        )
-        for d, g in self.groups.items():
-            if d < 2:
-                continue
-            table = FactorHeads.dense(self.cps[d].detach())  # [G, F, A, ..., A]
-            resid = interaction_residual(table, d)
-            rms = resid.pow(2).flatten(2).mean(-1).sqrt() * self.scale[d].unsqueeze(-1)
-            idx = torch.where(g.valid, g.index, torch.full_like(g.index, self.n_factors))
-            out.scatter_add_(1, idx, rms * g.valid)
-        return out[:, : self.n_factors]
-
     def _group_at(self, d: int, g: FactorGroup, actions: Tensor) -> Tensor:
         u = actions.gather(1, g.agents.reshape(actions.shape[0], -1)).reshape(g.agents.shape)
         return FactorHeads.at(self.cps[d], u)
@@ -142,19 +121,6 @@ class Factors:
                     merge_duplicates(g.agents, g.valid, dense, inplace=True),
                 )
         return FactorGraph(unary=unary, agents=agents, tables=tables, avail=avail)
-
-
-def interaction_residual(table: Tensor, d: int) -> Tensor:
-    """Tables ``[..., A_1, ..., A_d]`` minus their main effects: T - mu - sum_i m_i(u_i),
-    with mu the mean and m_i the mean over the other axes minus mu (the least-squares
-    additive fit). Zero exactly when the table is a sum of one-agent terms."""
-    axes = list(range(table.dim() - d, table.dim()))
-    mu = table.mean(dim=axes, keepdim=True)
-    resid = table - mu
-    for ax in axes:
-        others = [a for a in axes if a != ax]
-        resid = resid - (table.mean(dim=others, keepdim=True) - mu)
-    return resid
 
 
 def merge_duplicates(

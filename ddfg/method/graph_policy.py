@@ -18,14 +18,6 @@ to group, never an order. Its exact set probability is the sum over the |G|! ord
 which G can be drawn, ``prod_k p_(k) / (1 - p_(1) - .. - p_(k-1))``
 (``distinct_set_log_prob``).
 
-``draws="chained"`` (ours) draws without replacement too, but each later draw leans toward
-the agents already drawn: the next agent's logit is log p_ij + sum over the drawn k of
-``pair[b, i, k]`` (a symmetric [B, N, N] score of agent pairs, e.g. of where they stand), so
-one factor can group agents that belong together, which a single distribution per factor
-can only do by luck. With pair = 0 it is the distinct draw. Its exact set probability sums
-the same |G|! orders, each a product of the successive softmaxes
-(``chained_set_log_prob``).
-
 Conventions: ``probs`` and ``adjacency`` are ``[B, N, M]`` (batch, agents, factors), as the
 paper's adjacency matrix A_t in {0,1}^{N x M}. All functions are pure (no state besides
 cached index tables) and vectorised over B and M.
@@ -45,7 +37,6 @@ __all__ = [
     "GRAPH_POLICY_KINDS",
     "GraphPolicy",
     "adjacency_from_groups",
-    "chained_set_log_prob",
     "distinct_set_log_prob",
     "distinct_share",
     "draw_factor_graph",
@@ -56,26 +47,21 @@ __all__ = [
     "group_factors",
     "mode_sets",
     "most_probable_sets",
-    "sample_chained_factor_graph",
     "sample_distinct_factor_graph",
     "sample_factor_graph",
     "top_agents",
     "set_log_prob",
-    "set_log_prob_inclusion_exclusion",
     "uniform_probs",
 ]
 
 GRAPH_POLICY_KINDS = ("learned", "random")
 # How a factor's Dmax agents are drawn: with replacement (the paper) | without (ours).
-GRAPH_DRAWS = ("replacement", "distinct", "chained")
+GRAPH_DRAWS = ("replacement", "distinct")
 
 # Keep the [B, M, subsets, terms] intermediates of most_probable_sets under this many elements.
 _CHUNK_ELEMENTS = 1 << 22
 # Set log-probabilities within this of the best count as tied (float64 round-off only).
 _TIE_TOL = 1e-9
-# A finite stand-in for -inf in the chained softmaxes: no NaN gradient where a row has no
-# drawable agent (such sets get -inf afterwards).
-_NEG = -1e30
 
 
 # ----------------------------------------------------------------------------- tables
@@ -261,75 +247,15 @@ def _top_sets(keys: Tensor, positive: Tensor, k: int) -> Tensor:
     return adj & positive
 
 
-def _check_chain(probs: Tensor, pair: Tensor) -> None:
-    b, n, _ = probs.shape
-    if pair.shape != (b, n, n):
-        raise ValueError(f"pair must be [{b}, {n}, {n}] (B, N, N), got {tuple(pair.shape)}")
-
-
-def sample_chained_factor_graph(
-    probs: Tensor,
-    pair: Tensor,
-    max_order: int,
-    generator: torch.Generator | None = None,
-    *,
-    greedy: bool = False,
-) -> Tensor:
-    """Sample an adjacency matrix whose factors draw ``max_order`` agents without
-    replacement, each draw from softmax_i(log p_ij + sum over the drawn k of pair[b, i, k])
-    over the agents not yet drawn (module docstring).
-
-    probs: Tensor[B, N, M] (zero entries never drawn), pair: Tensor[B, N, N] (symmetric) ->
-    BoolTensor[B, N, M] with min(max_order, #positive agents) True per column. No gradient;
-    ``chained_set_log_prob`` scores the sets. ``greedy``: each draw takes the highest
-    logit instead (exact ties at random): the chained ``top_agents`` (with pair = 0 it is
-    the top-k).
-    """
-    if probs.dim() != 3:
-        raise ValueError(f"probs must be [B, N, M], got shape {tuple(probs.shape)}")
-    if max_order < 1:
-        raise ValueError(f"max_order must be >= 1, got {max_order}")
-    _check_chain(probs, pair)
-    p = probs.detach()
-    if p.dtype not in (torch.float32, torch.float64):
-        p = p.float()
-    pr = pair.detach().to(p.dtype)
-    b, n, m = p.shape
-    logp, positive = _safe_log(p.transpose(1, 2))  # [B, M, N]
-    free = positive.clone()  # drawable: positive and not drawn yet
-    bonus = torch.zeros_like(logp)
-    adj = torch.zeros(b, m, n, dtype=torch.bool, device=p.device)
-    tiny = torch.finfo(p.dtype).tiny
-    rows = torch.arange(b, device=p.device)[:, None]
-    for _ in range(min(max_order, n)):
-        u = torch.rand(logp.shape, dtype=p.dtype, generator=generator, device=p.device)
-        noise = 1e-6 * u if greedy else -(-u.clamp_min(tiny).log()).log()
-        keys = torch.where(free, logp + bonus + noise, -math.inf)
-        pick = keys.argmax(dim=-1)  # [B, M]: Gumbel-max, one draw per factor
-        ok = free.gather(2, pick[..., None]).squeeze(-1)  # a factor with agents left
-        # (a factor with no agent left picks an arbitrary index: it must not touch adj)
-        adj |= torch.nn.functional.one_hot(pick, n).bool() & ok[..., None]
-        free &= ~adj
-        bonus = bonus + torch.where(ok[..., None], pr[rows, pick], torch.zeros_like(bonus))
-    return adj.transpose(1, 2).contiguous()
-
-
 def draw_factor_graph(
-    probs: Tensor,
-    max_order: int,
-    draws: str,
-    generator: torch.Generator | None = None,
-    pair: Tensor | None = None,
+    probs: Tensor, max_order: int, draws: str, generator: torch.Generator | None = None
 ) -> Tensor:
-    """``sample_factor_graph`` (draws="replacement"), ``sample_distinct_factor_graph``
-    ("distinct") or ``sample_chained_factor_graph`` ("chained"; ``pair`` None: zeros, the
-    distinct draw): probs Tensor[B, N, M] -> BoolTensor[B, N, M]."""
+    """``sample_factor_graph`` (draws="replacement") or ``sample_distinct_factor_graph``
+    ("distinct"): probs Tensor[B, N, M] -> BoolTensor[B, N, M]."""
     if draws == "replacement":
         return sample_factor_graph(probs, max_order, generator=generator)
-    if draws == "distinct" or (draws == "chained" and pair is None):
+    if draws == "distinct":
         return sample_distinct_factor_graph(probs, max_order, generator=generator)
-    if draws == "chained":
-        return sample_chained_factor_graph(probs, pair, max_order, generator=generator)
     raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
 
 
@@ -412,88 +338,6 @@ def distinct_set_log_prob(
     return torch.where(drawable & ~has_zero, out, -math.inf)
 
 
-@functools.lru_cache(maxsize=8)
-def _chain_tables(d: int) -> tuple[list[tuple[int, ...]], Tensor, Tensor, Tensor]:
-    """For the d! orders of d drawn slots: ``(prefixes, prefix_of, first, then)``.
-
-    ``prefixes``: the proper subsets of range(d) that precede some draw (size 0..d-1);
-    ``prefix_of`` Long[d!, d]: the index in ``prefixes`` of the set drawn before step t;
-    ``first``/``then`` Long[d!, d(d-1)/2]: the (earlier, later) slot pairs of each order,
-    whose pair scores the later draw gains."""
-    perms = list(itertools.permutations(range(d)))
-    prefixes = sorted(
-        {frozenset(p[:t]) for p in perms for t in range(d)}, key=lambda x: (len(x), sorted(x))
-    )
-    index = {x: i for i, x in enumerate(prefixes)}
-    prefix_of = torch.tensor([[index[frozenset(p[:t])] for t in range(d)] for p in perms])
-    pairs = [[(p[s], p[t]) for t in range(d) for s in range(t)] for p in perms]
-    first = torch.tensor([[a for a, _ in row] for row in pairs], dtype=torch.long)
-    then = torch.tensor([[b for _, b in row] for row in pairs], dtype=torch.long)
-    return (
-        [tuple(sorted(x)) for x in prefixes],
-        prefix_of,
-        first.view(len(perms), -1),
-        then.view(len(perms), -1),
-    )
-
-
-def chained_set_log_prob(
-    probs: Tensor,
-    pair: Tensor,
-    adjacency: Tensor,
-    max_order: int,
-    *,
-    members: Tensor | None = None,
-) -> Tensor:
-    """Exact log probability of each factor's agent set under ``max_order`` chained draws
-    (``sample_chained_factor_graph``).
-
-    probs: Tensor[B, N, M]; pair: Tensor[B, N, N] (symmetric); adjacency: BoolTensor[B, N,
-    M] -> Tensor[B, M]. As for ``distinct_set_log_prob``, only sets of min(Dmax, #positive)
-    agents can be drawn; P(G) = sum over the orderings (g_1..g_d) of G of prod_t
-    softmax_t(g_t), the t-th softmax over the agents not drawn before it of log p_ij + the
-    pair scores from g_1..g_(t-1). A softmax's normaliser depends only on the *set* drawn
-    before it, so each of the 2^d - 1 such sets is normalised once, and the numerators need
-    only the members' own entries; logsumexp over the d! <= 24 orderings. Other sets -inf,
-    with finite gradients everywhere. ``members``: as for ``set_log_prob``.
-    """
-    _check_pair(probs, adjacency, max_order)
-    _check_chain(probs, pair)
-    b, n, m = probs.shape
-    k = min(max_order, n)
-    orders = factor_orders(adjacency)
-    logp, positive = _safe_log(probs.transpose(1, 2))  # [B, M, N]
-    n_pos = positive.sum(dim=-1)
-    if members is None:
-        members = factor_agents(adjacency, k)  # [B, M, k]
-    pair = pair.to(logp.dtype)
-    # the members' pair rows: rows[b, j, s, i] = pair[b, members[b, j, s], i]
-    onehot = torch.nn.functional.one_hot(members, n).to(logp.dtype)  # [B, M, k, N]
-    rows = torch.bmm(onehot.reshape(b, m * k, n), pair).reshape(b, m, k, n)
-    among = rows.gather(-1, members[:, :, None, :].expand(b, m, k, k))  # [B, M, k, k]
-    own = logp.gather(-1, members)  # [B, M, k]
-    out = probs.new_full((b, m), -math.inf)
-    for d in range(1, k + 1):
-        ok = orders == d
-        if not ok.any():
-            continue
-        prefixes, prefix_of, first, then = (
-            x if isinstance(x, list) else x.to(probs.device) for x in _chain_tables(d)
-        )
-        norms = []
-        for pre in prefixes:  # each set drawn before some step: its softmax's normaliser
-            score = logp + rows[:, :, list(pre)].sum(2) if pre else logp
-            taken = onehot[:, :, list(pre)].sum(2) > 0 if pre else torch.zeros_like(positive)
-            norms.append(torch.logsumexp(score.masked_fill(~positive | taken, _NEG), dim=-1))
-        norm = torch.stack(norms, -1)  # [B, M, |prefixes|]
-        gains = among[..., first, then].sum(-1) if d > 1 else 0.0  # [B, M, d!]
-        total = own[..., :d].sum(-1, keepdim=True) + gains - norm[..., prefix_of].sum(-1)
-        out = torch.where(ok, torch.logsumexp(total, dim=-1), out)
-    drawable = orders == torch.clamp(n_pos, max=max_order)
-    has_zero = (adjacency & ~positive.transpose(1, 2)).any(dim=1)
-    return torch.where(drawable & ~has_zero, out, -math.inf)
-
-
 def draws_log_prob(
     probs: Tensor,
     adjacency: Tensor,
@@ -501,42 +345,13 @@ def draws_log_prob(
     draws: str,
     *,
     members: Tensor | None = None,
-    pair: Tensor | None = None,
 ) -> Tensor:
-    """``set_log_prob`` (draws="replacement"), ``distinct_set_log_prob`` ("distinct") or
-    ``chained_set_log_prob`` ("chained"; ``pair`` None: the distinct law)."""
+    """``set_log_prob`` (draws="replacement") or ``distinct_set_log_prob`` ("distinct")."""
     if draws == "replacement":
         return set_log_prob(probs, adjacency, max_order, members=members)
-    if draws == "distinct" or (draws == "chained" and pair is None):
+    if draws == "distinct":
         return distinct_set_log_prob(probs, adjacency, max_order, members=members)
-    if draws == "chained":
-        return chained_set_log_prob(probs, pair, adjacency, max_order, members=members)
     raise ValueError(f"unknown graph draws {draws!r}; known: {', '.join(GRAPH_DRAWS)}")
-
-
-def set_log_prob_inclusion_exclusion(probs: Tensor, adjacency: Tensor, max_order: int) -> Tensor:
-    """Cross-check of ``set_log_prob`` by inclusion-exclusion, in float64 (tests only).
-
-    P(support = G) = sum_{S subset G} (-1)^{|G|-|S|} (sum_{i in S} p_i)^Dmax.
-    probs: Tensor[B, N, M]; adjacency: BoolTensor[B, N, M] -> float64 Tensor[B, M]
-    (log; -inf for empty sets, sets larger than ``max_order`` and zero results). Subject to
-    cancellation error for small probabilities; compare in probability space.
-    """
-    _check_pair(probs, adjacency, max_order)
-    p = probs.double().transpose(1, 2)  # [B, M, N]
-    b, n, m = probs.shape
-    k = min(max_order, n)
-    orders = factor_orders(adjacency)
-    members_p = p.gather(2, factor_agents(adjacency, k))  # [B, M, k]
-    out = torch.zeros(b, m, dtype=torch.float64, device=probs.device)
-    for d in range(1, k + 1):
-        masks = torch.tensor(
-            list(itertools.product((0.0, 1.0), repeat=d)), dtype=torch.float64, device=p.device
-        )  # [2^d, d]
-        signs = (-1.0) ** (d - masks.sum(1))
-        val = ((members_p[..., :d] @ masks.T) ** max_order * signs).sum(-1)
-        out = torch.where(orders == d, val, out)
-    return out.clamp_min(0.0).log()
 
 
 def factor_entropy(probs: Tensor, alive: Tensor | None = None) -> Tensor:
@@ -715,11 +530,6 @@ class GraphPolicy(nn.Module):
     x_i] W1 + b1): the agent's own features, where the state alone says nothing of which
     agent is which.
 
-    ``pair=True`` (for ``draws="chained"``): ``pair_scores`` gives the chained draws' pair
-    term, a symmetric bilinear form z_i^T W z_k of the agents' own features (their hidden
-    states where the env has none), W a plain parameter, zero at first (then the chained
-    draw is the distinct one).
-
     Hidden states are the Q network's GRU states; the graph policy never trains the RNN
     (``hidden`` is detached inside ``forward``).
     """
@@ -736,7 +546,6 @@ class GraphPolicy(nn.Module):
         kind: str = "learned",
         init_gain: float = 0.0,
         agent_features: int = 0,
-        pair: bool = False,
     ) -> None:
         super().__init__()
         if kind not in GRAPH_POLICY_KINDS:
@@ -766,21 +575,6 @@ class GraphPolicy(nn.Module):
             with torch.no_grad():
                 self.action.weight.mul_(init_gain)
                 self.action.bias.mul_(init_gain)
-        self.has_pair = pair and kind == "learned"
-        if self.has_pair:
-            d = agent_features or hidden_dim
-            self.pair_w = nn.Parameter(torch.zeros(d, d))
-
-    def pair_scores(self, hidden: Tensor, agent_x: Tensor | None = None) -> Tensor:
-        """hidden Tensor[B, N, H], agent_x Tensor[B, N, F] (F = ``agent_features``) ->
-        the chained draws' pair term Tensor[B, N, N], symmetric, zero on the diagonal."""
-        if not self.has_pair:
-            raise ValueError("this graph policy has no pair term (pair=False or kind=random)")
-        z = (agent_x if self.agent_features else hidden).detach().to(self.pair_w.dtype)
-        w = (self.pair_w + self.pair_w.T) / 2
-        scores = z @ w @ z.transpose(1, 2)
-        eye = torch.eye(scores.shape[-1], dtype=torch.bool, device=scores.device)
-        return scores.masked_fill(eye, 0.0)
 
     def forward(
         self,

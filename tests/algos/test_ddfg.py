@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -52,27 +50,13 @@ def test_update_on_a_fixed_batch_reduces_q_and_v_losses():
     assert np.isfinite(last["grad_norm_q"])
 
 
-@pytest.mark.parametrize(
-    "baseline, draws, advantage",
-    [
-        ("batch", "replacement", "value"),
-        ("order", "replacement", "value"),
-        ("batch", "distinct", "value"),
-        ("batch", "replacement", "interaction"),
-        ("batch", "distinct", "interaction"),
-        ("batch", "distinct", "marginal"),
-        ("batch", "replacement", "marginal"),
-        ("batch", "distinct", "team"),
-        ("batch", "replacement", "team"),
-        ("batch", "chained", "value"),
-        ("batch", "chained", "marginal"),
-    ],
-)
-def test_graph_update_improves_the_ppo_objective(baseline, draws, advantage):
+@pytest.mark.parametrize("draws", ["replacement", "distinct"])
+@pytest.mark.parametrize("advantage", ["value", "marginal"])
+def test_graph_update_improves_the_ppo_objective(draws, advantage):
     cfg = C.load_config(
         None,
         TINY_HOPP
-        + ["algo.lr_graph=0.001", f"algo.graph_baseline={baseline}", f"algo.graph_draws={draws}"]
+        + ["algo.lr_graph=0.001", f"algo.graph_draws={draws}"]
         + [f"algo.graph_advantage={advantage}"],
     )
     torch.manual_seed(0)
@@ -373,44 +357,16 @@ def test_graph_update_trains_on_the_acted_on_steps_only(monkeypatch):
     torch.testing.assert_close(parts["entropy"], entropy)
 
 
-def test_graph_entropy_target_moves_the_bonus_weight_and_is_checkpointed():
-    """Above the entropy the target raises the bonus's weight, below it lowers it; without
-    one the weight stays entropy_coef; the weight survives state_dict / load_state_dict."""
-    base = TINY_HOPP + ["algo.lr_graph=0.001", "algo.ppo_epochs=1", "algo.entropy_coef=0.01"]
-    coefs = {}
-    for name, target in (("none", "null"), ("high", "5.0"), ("low", "0.1")):
-        cfg = C.load_config(None, base + [f"algo.graph_entropy_target={target}"])
-        torch.manual_seed(0)
-        algo, batch = tiny_batch(cfg, store_logp=True)
-        for _ in range(3):
-            stats = algo.graph_update(batch)
-        coefs[name] = stats["graph_entropy_coef"]
-        if name == "high":
-            fresh, _ = tiny_batch(cfg, store_logp=True)
-            fresh.load_state_dict(algo.state_dict())
-            assert fresh.entropy_coef == algo.entropy_coef
-    assert coefs["none"] == 0.01
-    assert coefs["high"] > 0.01 * math.exp(0.05 * 2.0)  # entropy <= ln 4 = 1.39, target 5
-    assert coefs["low"] < 0.01
-
-
-@pytest.mark.parametrize("advantage", ["interaction", "marginal", "team", "team_uniform"])
-def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advantage):
-    """With ``algo.graph_advantage=interaction`` (or ``marginal``, ``team``) the graph update
-    raises the probability of the agents whose factor table is not additive (whose factor
-    changes the greedy joint action, or whose graphs lead to a choice the others value).
-    The order-2 head is made to give agents 0 and 1 (and only them) a joint payoff: a
-    rank-1 table whose slots are large where both hidden states carry a marker."""
+def test_marginal_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff():
+    """With ``algo.graph_advantage=marginal`` the graph update raises the probability of
+    the agents whose factor changes the greedy joint action. The order-2 head is made to
+    give agents 0 and 1 (and only them) a joint payoff: a rank-1 table whose slots are
+    large where both hidden states carry a marker."""
     cfg = C.load_config(
         None,
         TINY_HOPP
         + ["algo.graph_policy=learned", "algo.lr_graph=0.01", "algo.graph_draws=distinct"]
-        + ["algo.max_order=2", "algo.n_factors=3"]
-        + (
-            ["algo.graph_advantage=team", "algo.graph_team_prior=uniform"]
-            if advantage == "team_uniform"
-            else [f"algo.graph_advantage={advantage}"]
-        ),
+        + ["algo.max_order=2", "algo.n_factors=3", "algo.graph_advantage=marginal"],
     )
     torch.manual_seed(0)
     algo, batch = tiny_batch(cfg, store_logp=True)
@@ -454,9 +410,7 @@ def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advanta
         algo.graph_update(batch, q_nets=(rnn, algo.net.heads, algo.vheads))
     after = pair_01(algo.net.graph_probs(h_all, state, alive))
     assert before == pytest.approx(0.5)  # uniform over 4 agents
-    if advantage == "interaction":
-        assert after > 0.8  # (the value advantage on the same batch: 0.56)
-        return
+    assert after > before
 
     def has_pair_01(probs):  # share of drawn graphs with a factor of agents {0, 1}
         g = torch.Generator().manual_seed(1)
@@ -466,11 +420,8 @@ def test_advantage_moves_the_graph_towards_the_set_with_the_joint_payoff(advanta
     # marginal scores a repeat of the pair ~0 (the first copy already moves the choice),
     # so the update makes one factor of the pair likely rather than every factor
     assert has_pair_01(probs_before) == pytest.approx(1 - (5 / 6) ** 3, abs=0.05)
-    # (the value advantage on the same batch: 0.52; marginal: 0.67; team: 0.53 and 0.48)
-    got = has_pair_01(algo.net.graph_probs(h_all, state, alive).detach())
-    # team pays every factor of a graph with the pair alike, so it moves the pair up less;
-    # uniform judges hold the pair in fewer graphs than the policy's own, so less again
-    assert got > {"marginal": 0.6, "team": 0.5, "team_uniform": 0.45}[advantage]
+    # (the value advantage on the same batch: 0.52; marginal: 0.67)
+    assert has_pair_01(algo.net.graph_probs(h_all, state, alive).detach()) > 0.6
 
 
 @pytest.mark.parametrize("threshold", [-1e9, 1e9])
@@ -505,24 +456,20 @@ def test_the_late_switch_starts_the_late_loss_at_an_evaluation_and_resumes(tmp_p
     assert all(r["td_over_weight"] == 3.0 for r in after if "td_over_weight" in r)
 
 
-@pytest.mark.parametrize("target", [None, 1.5])
-def test_a_loaded_checkpoint_keeps_the_configs_entropy_weight_unless_it_adapts(target):
-    """A resume or branch with a new ``algo.entropy_coef`` trains with it; with
-    ``algo.graph_entropy_target`` the adapted weight goes on from the checkpoint's."""
+def test_a_loaded_checkpoint_trains_with_the_configs_entropy_weight():
+    """A resume or branch with a new ``algo.entropy_coef`` trains with it."""
     keys = TINY_HOPP + ["algo.graph_policy=learned", "algo.n_factors=3"]
-    keys += [] if target is None else [f"algo.graph_entropy_target={target}"]
     cfg = C.load_config(None, keys)
     torch.manual_seed(0)
     old, batch = tiny_batch(cfg, store_logp=True)
     old.graph_update(batch)
-    old.entropy_coef = 0.0123  # where the checkpoint had got to
     state = old.state_dict()
     new_cfg = C.load_config(None, keys + ["algo.entropy_coef=0.001"])
     from ddfg.algos import build
 
     new = build(new_cfg, old.spec)
     new.load_state_dict(state)
-    assert new.entropy_coef == (0.001 if target is None else 0.0123)
+    assert new.graph_update(batch)["graph_entropy_coef"] == 0.001
 
 
 def test_the_graph_policy_reads_each_agents_position_from_the_state():
@@ -551,23 +498,17 @@ def test_the_graph_policy_reads_each_agents_position_from_the_state():
     assert not torch.allclose(probs, net.graph(h, state.float(), alive, x.flip(1)))
 
 
-def test_chained_draws_log_probs_of_the_actors_are_the_learners():
-    """The PPO ratio of chained draws starts at exactly 1: the log-probability stored with
-    each acted graph (pair term included) is the one the graph update recomputes; and the
-    update trains the pair term."""
-    from tests.algos.helpers import random_batch
-
-    keys = ["algo.graph_draws=chained", "algo.ppo_epochs=1", "algo.graph_init_gain=1"]
-    cfg = C.load_config(None, TINY_HOPP + keys + ["algo.lr_graph=0.001"])
-    torch.manual_seed(0)
+@pytest.mark.parametrize("draws", ["replacement", "distinct"])
+def test_the_log_probs_of_the_actors_are_the_learners(draws):
+    """The PPO ratio starts at exactly 1: the log-probability stored with each acted graph
+    is the one the graph update recomputes."""
     from ddfg.algos import build
     from ddfg.envs.registry import env_spec
+    from tests.algos.helpers import random_batch
 
+    keys = [f"algo.graph_draws={draws}", "algo.ppo_epochs=1", "algo.graph_init_gain=1"]
+    cfg = C.load_config(None, TINY_HOPP + keys + ["algo.lr_graph=0.001"])
+    torch.manual_seed(0)
     algo = build(cfg, env_spec(cfg))
-    with torch.no_grad():
-        algo.net.graph.pair_w.normal_(0.0, 0.3)
     batch = random_batch(cfg, algo, 8, store_logp=True)
-    before = algo.net.graph.pair_w.detach().clone()
-    stats = algo.graph_update(batch)
-    assert stats["graph_ratio_dev"] < 1e-5
-    assert stats["graph_pair_rms"] > 0 and not torch.equal(before, algo.net.graph.pair_w)
+    assert algo.graph_update(batch)["graph_ratio_dev"] < 1e-5

@@ -95,31 +95,6 @@ def test_factor_advantages_are_standardised_gae():
     torch.testing.assert_close(raw[valid], (d - d.mean()) / (d.std(unbiased=False) + 1e-8))
 
 
-def test_an_order_baseline_removes_the_preference_for_an_order():
-    """Factors of order 1 with a larger Q than those of order 3: with the batch baseline
-    the order-1 samples get a positive mean advantage (the update would favour repeating
-    an agent), with ``order`` each order's mean is 0; within an order the ranking stays."""
-    g = torch.Generator().manual_seed(1)
-    B, T, M = 3, 6, 4
-    order = torch.randint(1, 4, (B, T, M), generator=g)
-    q = torch.randn(B, T, M, generator=g) + 2.0 * (order == 1)
-    v = torch.zeros(B, T, M)
-    mask = torch.ones(B, T)
-    mask[2, 4:] = 0
-    valid = mask.bool().unsqueeze(-1).expand_as(q)
-    one = valid & (order == 1)
-    batch = factor_advantages(q, v, mask, 0.0)
-    assert batch[one].mean() > 0.5
-    adv = factor_advantages(q, v, mask, 0.0, order)
-    for d in (1, 2, 3):
-        sel = valid & (order == d)
-        assert adv[sel].mean().abs() < 1e-5, d
-    assert adv[valid].pow(2).mean().sqrt() == pytest.approx(1.0, abs=1e-5)
-    # within one order, centring and scaling keep the order of the deltas
-    a3, q3 = adv[valid & (order == 3)], q[valid & (order == 3)]
-    assert torch.equal(a3.argsort(), q3.argsort())
-
-
 def test_graph_loss_at_ratio_one_and_past_the_clip(setup):
     algo, batch = setup
     B, T1, N = batch.obs.shape[:3]

@@ -10,27 +10,20 @@ algo:
   qtot_scaling: mean         # mean (per order, summed over orders) | sum
   maxplus_iterations: 4
   maxplus_damping: 0.0
-  maxplus_variant: exact     # | paper_code (released code's rule, slow) | paper_code_acting
-  hyper_condition: state     # state | obs_embed
+  maxplus_variant: exact     # | paper_code (the released code's rule, slow: recipes/paper-code.yaml)
   hyper_hidden: 64
   graph_embed: 32
   lr_v: 0.0005
   lr_graph: 0.00001
-  lr_graph_pair: null        # graph_draws=chained: the pair term's lr (null: lr_graph)
   graph_init_gain: 0.0       # logit layer init x this; 0: exactly uniform (paper's code: 0.01)
   graph_train_start: 0       # env steps before the graph policy trains (paper's code: never)
   grad_clip_graph: 0.5
   gae_lambda: 0.97
   ppo_clip: 0.2
   ppo_epochs: 10
-  entropy_coef: 0.01         # weight of the graph policy's entropy bonus (the start, with a target)
-  graph_entropy_target: null # nats: the bonus's weight adapts so the entropy stays near it (null: fixed)
-  graph_entropy_lr: 0.05     # ... by exp(lr * (target - entropy)) per graph update
-  graph_baseline: batch      # per-factor GAE centred on: batch (mean of all) | order (mean of its order)
-  graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | interaction (its non-additive payoff) | marginal (Q_tot of the greedy choice with it minus without it) | team (the whole graph: its greedy choice by fresh graphs' Q_tot)
-  graph_team_draws: 4        # team: fresh graphs per step to score with and baseline on (>= 2)
-  graph_team_prior: policy   # team: the fresh graphs come from the graph policy | uniform (a fixed judge)
-  graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax) | chained (distinct, later draws lean toward the drawn agents by a learned pair score)
+  entropy_coef: 0.01         # weight of the graph policy's entropy bonus
+  graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | marginal (Q_tot of the greedy choice with it minus without it)
+  graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)

@@ -1,9 +1,18 @@
-"""Schedules by global env steps: pure functions of the step count."""
+"""Every schedule of a run, by global env steps: epsilon, the action-bias anneal
+(``algo.explore_bias_*``), DDFG's TD weight (``algo.td_over_*``) and the late switch that
+moves the late phase (``algo.late_switch_*``).
+
+Each is a pure function of the settings (``cfg.algo``), the env steps and the run's
+schedule state: a map of floats (today ``{"late_start": step, or -1 before it fires}``,
+``LateSwitch.state``) that the learner owns and publishes with its weights. The learner
+evaluates ``learner_values`` before each round and passes them to ``Algorithm.update``;
+actors evaluate ``acting_values`` at their own count of the learner's env steps.
+"""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 
 def linear(
@@ -59,6 +68,11 @@ class LateSwitch:
     def shift(self) -> float:
         return shift_for(self.threshold is not None, self.start, self.floor)
 
+    @property
+    def state(self) -> dict[str, float]:
+        """The schedule state the learner publishes with its weights."""
+        return {"late_start": -1.0 if self.start is None else float(self.start)}
+
     def state_dict(self) -> dict:
         return {"start": -1 if self.start is None else self.start, "recent": list(self.recent)}
 
@@ -75,3 +89,52 @@ def shift_for(switched: bool, start: int | None, floor: int) -> float:
     if start is None or start < 0:
         return math.inf
     return float(start - floor)
+
+
+# --- the schedules themselves: pure functions of (settings, env steps, schedule state) ---
+
+
+def late_shift(a, state: Mapping[str, float] | None = None) -> float:
+    """How far the late phase's fixed schedules move (``LateSwitch.shift``) for the
+    settings ``a`` and the published schedule state."""
+    start = None if not state else state.get("late_start")
+    start = None if start is None or start < 0 else int(start)
+    return shift_for(a.late_switch_return is not None, start, a.explore_bias_anneal_start)
+
+
+def epsilon(a, env_steps: int) -> float:
+    """Epsilon-greedy's epsilon: linear from epsilon_start to epsilon_finish."""
+    return linear(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps)(env_steps)
+
+
+def explore_bias(a, env_steps: float, state: Mapping[str, float] | None = None) -> float:
+    """The action bias's std (``algo.explore_bias_std``): constant, or falling linearly to
+    0 over explore_bias_anneal_steps from explore_bias_anneal_start, moved by the late
+    switch (full until it fires)."""
+    finish = 0.0 if a.explore_bias_anneal_steps > 0 else a.explore_bias_std
+    f = linear(a.explore_bias_std, finish, a.explore_bias_anneal_steps, a.explore_bias_anneal_start)
+    return f(env_steps - late_shift(a, state))
+
+
+def td_over_weight(a, env_steps: int, state: Mapping[str, float] | None = None) -> float:
+    """DDFG's weight of the TD errors where Q_tot lies above its target: td_over_weight
+    annealed to td_over_weight_finish, then td_over_late_weight from td_over_late_start
+    (moved by the late switch)."""
+    late_steps = env_steps - late_shift(a, state)
+    if a.td_over_late_weight is not None and late_steps >= a.td_over_late_start:
+        return a.td_over_late_weight
+    w1 = a.td_over_weight if a.td_over_weight_finish is None else a.td_over_weight_finish
+    return linear(a.td_over_weight, w1, a.td_over_anneal_steps, a.td_over_anneal_start)(env_steps)
+
+
+def learner_values(a, env_steps: int, state: Mapping[str, float] | None = None) -> dict:
+    """The schedules an update reads, by name (those the family's settings have)."""
+    out = {}
+    if hasattr(a, "td_over_weight"):
+        out["td_over_weight"] = td_over_weight(a, env_steps, state)
+    return out
+
+
+def acting_values(a, env_steps: int, state: Mapping[str, float] | None = None) -> dict:
+    """The schedules exploration reads: ``epsilon`` and ``explore_bias`` (the bias std)."""
+    return {"epsilon": epsilon(a, env_steps), "explore_bias": explore_bias(a, env_steps, state)}

@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import torch
 
+from ddfg import schedule
 from ddfg.algos import build
 from ddfg.schedule import LateSwitch
 from ddfg.spec import EnvSpec
@@ -105,8 +106,7 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
-        self.algo.late_shift = self.late_switch.shift
-        self.algo.set_env_steps(self.env_steps)
+        values = schedule.learner_values(self.cfg.algo, self.env_steps, self.late_switch.state)
         if (
             self.graph_buffer is not None
             and len(self.graph_buffer) > 0
@@ -121,7 +121,7 @@ class Learner:
                 running = self._pool.submit(job)
         for _ in range(rp.updates_per_round):
             batch = self.q_replay.sample(rp.batch_episodes).to(self.device)
-            for k, v in self.algo.update(batch).items():
+            for k, v in self.algo.update(batch, values).items():
                 stats.setdefault(k, []).append(v)
             self.updates += 1
         if job is not None:

@@ -50,3 +50,34 @@ def test_shift_for_is_what_the_actors_apply():
     assert shift_for(False, 900, 700) == 0.0  # no switch: fixed schedules
     assert shift_for(True, None, 700) == shift_for(True, -1, 700) == math.inf
     assert shift_for(True, 900, 700) == 200.0
+
+
+def test_every_schedule_is_a_function_of_env_steps_and_the_published_state():
+    import math
+
+    from ddfg import config as C
+    from ddfg import schedule as S
+
+    keys = ["algo.explore_bias_std=2", "algo.explore_bias_anneal_start=1000"]
+    keys += ["algo.explore_bias_anneal_steps=100", "algo.td_over_late_weight=3"]
+    keys += ["algo.td_over_late_start=1000", "algo.late_switch_return=20"]
+    a = C.load_config(None, keys).algo
+    before, fired = {"late_start": -1.0}, {"late_start": 5000.0}
+    assert S.late_shift(a, before) == S.late_shift(a, None) == math.inf
+    assert S.late_shift(a, fired) == 4000.0
+    assert S.epsilon(a, 0) == 1.0 and S.epsilon(a, 10**6) == 0.05
+    assert S.explore_bias(a, 5000, before) == 2.0  # waits for the switch
+    assert S.explore_bias(a, 5050, fired) == pytest.approx(1.0)  # halfway down from 5000
+    assert S.explore_bias(a, 5100, fired) == 0.0
+    assert S.td_over_weight(a, 10**6, before) != 3.0
+    assert S.td_over_weight(a, 5000, fired) == 3.0
+    assert S.learner_values(a, 5000, fired) == {"td_over_weight": 3.0}
+    assert S.acting_values(a, 5050, fired) == pytest.approx(
+        {"epsilon": S.epsilon(a, 5050), "explore_bias": 1.0}
+    )
+    fixed = C.load_config(None, keys[:-1]).algo  # no switch: the fixed steps
+    assert S.explore_bias(fixed, 1050, before) == pytest.approx(1.0)
+    assert S.td_over_weight(fixed, 1000) == 3.0
+    assert S.learner_values(C.load_config(None, ["algo.name=vdn"]).algo, 0) == {}
+    sw = S.LateSwitch(20.0, 1, floor=1000)
+    assert sw.state == before and sw.observe(5000, 25.0) and sw.state == fired

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -169,8 +169,6 @@ class Algorithm:
     device = torch.device("cpu")
     # whether its policy's ``decide`` takes ``action_bias`` (``algo.explore_bias_std``)
     supports_action_bias: bool = False
-    # env steps the late phase's schedules move by (``LateSwitch.shift``; the learner sets it)
-    late_shift: float = 0.0
 
     def __init__(self, cfg, spec):
         self.cfg, self.spec = cfg, spec
@@ -206,12 +204,12 @@ class Algorithm:
         """The tensors actors need (``acting_net``'s state dict)."""
         return self.acting_net.weights()
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One gradient step on a batch of episodes from the Q replay."""
+    def update(
+        self, batch: Batch, schedules: Mapping[str, float] | None = None
+    ) -> dict[str, float]:
+        """One gradient step on a batch of episodes from the Q replay; ``schedules``: the
+        values of ``ddfg.schedule.learner_values`` at the learner's env steps (None: at 0)."""
         raise NotImplementedError
-
-    def set_env_steps(self, env_steps: int) -> None:
-        """The learner's env-step count before each round, for schedules (default: none)."""
 
     def graph_update(self, batch: Batch) -> dict[str, float]:
         """Train the graph policy on the on-policy graph buffer (if the family has one)."""

@@ -109,7 +109,7 @@ class PairwiseCG(Algorithm):
         (weight, loss); {} by default."""
         return {}
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch, schedules=None) -> dict[str, float]:
         """One Q step. batch: obs [B,T+1,N,O], avail [B,T+1,N,A], actions [B,T,N], rewards
         [B,T], terminated [B,T], mask [B,T], adjacency [B,T+1,N,M] (the graphs acted on)."""
         a = self.cfg.algo

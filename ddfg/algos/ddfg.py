@@ -13,12 +13,14 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Literal
 
 import torch
 from torch import Tensor, nn
 
+from ddfg import schedule
 from ddfg.algos import register
 from ddfg.algos.base import (
     Algorithm,
@@ -54,7 +56,6 @@ from ddfg.method.graph_policy import (
 from ddfg.method.maxplus import max_plus
 from ddfg.method.maxplus_paper_code import max_plus_paper_code
 from ddfg.method.networks import AgentRNN, FactorHeads, ValueHeads
-from ddfg.schedule import linear
 
 
 @dataclass
@@ -433,11 +434,6 @@ class DDFG(Algorithm):
         self.uses_graph_buffer = self.g_opt is not None
         self._q_params = q_params
         self.last_target_update = 0
-        w1 = a.td_over_weight if a.td_over_weight_finish is None else a.td_over_weight_finish
-        self._td_over_schedule = linear(
-            a.td_over_weight, w1, a.td_over_anneal_steps, a.td_over_anneal_start
-        )
-        self.td_over_weight = a.td_over_weight  # set_env_steps moves it along the schedule
 
     def on_episodes(self, total_episodes: int) -> None:
         if self.target_copy_due(total_episodes):
@@ -455,9 +451,13 @@ class DDFG(Algorithm):
         )
         return h, groups, f
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One Q and V step on Q-replay episodes."""
+    def update(
+        self, batch: Batch, schedules: Mapping[str, float] | None = None
+    ) -> dict[str, float]:
+        """One Q and V step on Q-replay episodes; ``schedules``: the learner's
+        ``ddfg.schedule.learner_values`` now (default: those at env step 0)."""
         a = self.cfg.algo
+        schedules = schedule.learner_values(a, 0) if schedules is None else schedules
         B, T1, N = batch.obs.shape[:3]
         h, groups, f = self._factors(self.net.rnn, self.net.heads, batch)
         # Double Q: the online net's max-plus on the stored graph, scored by the target net,
@@ -467,7 +467,7 @@ class DDFG(Algorithm):
         u_next = greedy_where_bootstrapped(self.net.greedy, f, avail, batch.mask.float())
         with torch.no_grad():
             h_t, _, f_t = self._factors(self.target.rnn, self.target.heads, batch, groups)
-        w_over = self.td_over_weight  # < 1: optimistic, overestimates weigh less
+        w_over = schedules["td_over_weight"]  # < 1: optimistic, overestimates weigh less
         loss_q, q = q_loss(f, f_t, batch, u_next, gamma=a.gamma, over_weight=w_over)
         h_v = h if self.v_shared else h.detach()  # shared: V's gradients reach the RNN
         loss_v = v_loss(self.vheads, self.target_v, h_v, h_t, f, groups, batch, gamma=a.gamma)
@@ -489,13 +489,6 @@ class DDFG(Algorithm):
             "q_taken_mean": masked_mean(q.detach(), batch.mask.float()).item(),
             "td_over_weight": w_over,
         }
-
-    def set_env_steps(self, env_steps: int) -> None:
-        a = self.cfg.algo
-        # late_shift: algo.late_switch_return moves the late phase (inf until it fires)
-        late_steps = env_steps - self.late_shift
-        late = a.td_over_late_weight is not None and late_steps >= a.td_over_late_start
-        self.td_over_weight = a.td_over_late_weight if late else self._td_over_schedule(env_steps)
 
     def graph_active(self, env_steps: int) -> bool:
         return self.g_opt is not None and env_steps >= self.cfg.algo.graph_train_start

@@ -166,7 +166,7 @@ class MADDPG(Algorithm):
         soft_update(self.target_actor, self.actor, tau)
         soft_update(self.target_critic, self.critic, tau)
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch, schedules=None) -> dict[str, float]:
         """One critic step, one actor step, one soft target update. batch: obs [B,T+1,N,O],
         state [B,T+1,S], avail [B,T+1,N,A], alive [B,T+1,N], actions [B,T,N], rewards [B,T],
         terminated [B,T], mask [B,T]."""

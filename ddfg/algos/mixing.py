@@ -206,7 +206,7 @@ class MixingAlgorithm(Algorithm):
         """Q_tot at the batch's executed actions, [B, T] (no gradients)."""
         return self.mix(self.step(batch))
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch, schedules=None) -> dict[str, float]:
         """One gradient step. batch: obs [B,T+1,N,O], state [B,T+1,S], avail [B,T+1,N,A],
         actions [B,T,N], rewards [B,T], terminated [B,T], mask [B,T]."""
         s = self.step(batch)

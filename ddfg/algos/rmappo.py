@@ -172,7 +172,7 @@ class RMAPPO(Algorithm):
         self.actor_opt = torch.optim.Adam(self.net.parameters(), lr=a.lr_actor, eps=a.adam_eps)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=a.lr_critic, eps=a.adam_eps)
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch, schedules=None) -> dict[str, float]:
         return {}  # on-policy: all training is in graph_update, on the latest episodes
 
     def advantages(self, batch: Batch) -> tuple[Tensor, Tensor]:

@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from ddfg import config as C
+from ddfg import schedule
 from ddfg.algos.ops import prev_actions
 from ddfg.method.graph_policy import draw_factor_graph
 from ddfg.records import read_jsonl
@@ -214,8 +215,8 @@ def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
     state = {k: v.clone() for k, v in algo.net.state_dict().items()}
     weights = {}
     for steps in (0, 999, 1500, 2000, 10**6):
-        algo.set_env_steps(steps)
-        weights[steps] = algo.update(batch)["td_over_weight"]
+        values = schedule.learner_values(algo.cfg.algo, steps)
+        weights[steps] = algo.update(batch, values)["td_over_weight"]
         algo.net.load_state_dict(state)
     assert weights[0] == weights[999] == pytest.approx(0.1)
     assert weights[1500] == pytest.approx(0.55)
@@ -225,8 +226,9 @@ def test_td_over_weight_anneals_by_the_learners_env_steps(tmp_path):
         C.load_config(None, [*TINY, "algo.graph_policy=random", "algo.td_over_weight=1"])
     )
     plain.load_state_dict(algo.state_dict())
-    algo.set_env_steps(5000)
-    assert algo.update(batch)["loss_q"] == pytest.approx(plain.update(batch)["loss_q"], rel=1e-6)
+    values = schedule.learner_values(algo.cfg.algo, 5000)
+    want = plain.update(batch)["loss_q"]
+    assert algo.update(batch, values)["loss_q"] == pytest.approx(want, rel=1e-6)
     with pytest.raises(ValueError, match="algo.td_over_weight_finish"):
         C.load_config(None, ["algo.td_over_weight_finish=10.5"])
 
@@ -250,8 +252,8 @@ def test_a_late_td_over_weight_takes_over_from_its_start():
     state = algo.state_dict()
     weights = {}
     for steps in (500, 4999, 5000, 10**6):
-        algo.set_env_steps(steps)
-        weights[steps] = algo.update(batch)["td_over_weight"]
+        values = schedule.learner_values(algo.cfg.algo, steps)
+        weights[steps] = algo.update(batch, values)["td_over_weight"]
         algo.load_state_dict(state)
     assert weights[500] == pytest.approx(0.55)
     assert weights[4999] == pytest.approx(1.0)
@@ -260,8 +262,9 @@ def test_a_late_td_over_weight_takes_over_from_its_start():
         C.load_config(None, [*TINY, "algo.graph_policy=random", "algo.td_over_weight=3"])
     )
     pess.load_state_dict(state)
-    algo.set_env_steps(6000)
-    assert algo.update(batch)["loss_q"] == pytest.approx(pess.update(batch)["loss_q"], rel=1e-6)
+    values = schedule.learner_values(algo.cfg.algo, 6000)
+    want = pess.update(batch)["loss_q"]
+    assert algo.update(batch, values)["loss_q"] == pytest.approx(want, rel=1e-6)
     with pytest.raises(ValueError, match="algo.td_over_late_weight"):
         C.load_config(None, ["algo.td_over_late_weight=0"])
 

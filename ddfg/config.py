@@ -30,6 +30,7 @@ from ddfg.settings import (  # noqa: F401  (re-exported: ``C.Config``, ``C.Confi
     EnvConfig,
     EvalConfig,
     LearnerConfig,
+    LoggingConfig,
     MetricsConfig,
     ReplayConfig,
     RunConfig,
@@ -51,6 +52,7 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     transport: TransportConfig = field(default_factory=TransportConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     learner: LearnerConfig = field(default_factory=LearnerConfig)
 
@@ -389,6 +391,7 @@ RESUMABLE_KEYS = {
     "transport.tls",
     "transport.connect_deadline_s",
     "checkpoint.keep_q_buffer",
+    "logging.tensorboard",
 }
 
 

@@ -20,8 +20,8 @@ import typing
 from ddfg import settings as S
 from ddfg.config import CONFIG_DIR, Config, _read_yaml
 
-SECTIONS = ("run", "env", "algo", "replay", "eval", "transport", "metrics", "checkpoint",
-            "learner")  # fmt: skip
+SECTIONS = ("run", "env", "algo", "replay", "eval", "transport", "metrics", "logging",
+            "checkpoint", "learner")  # fmt: skip
 _HIDDEN = {"section"}  # ClassVars, not keys
 
 

@@ -192,6 +192,15 @@ class TransportConfig:
 @dataclass
 class MetricsConfig:
     port: int = 9100
+    """The learner's Prometheus endpoint (0: none)."""
+
+
+@dataclass
+class LoggingConfig:
+    tensorboard: bool = True
+    """TensorBoard event files in <run.dir>/tensorboard: every scalar of metrics.jsonl
+    under train/, eval/, graph/ and service/, by env steps, and the run's config as text;
+    a resumed run appends to them without repeating a step."""
 
 
 @dataclass

@@ -23,6 +23,7 @@ from ddfg.spec import EnvSpec
 from learner import checkpoint as ckpt
 from learner.ingest import Ingest
 from learner.learner import Learner
+from learner.loggers import open_loggers
 from learner.metrics import LearnerMetrics
 from protocol import encode, make_weights
 
@@ -74,6 +75,7 @@ class LearnerLoop:
         self.eval_env = make_batch_env(cfg.env, cfg.eval.episodes, cfg.run.seed + EVAL_SEED_OFFSET)
         self.eval_policy = self.learner.algo.make_policy()
         self.log = JsonlLog(self.run_dir / "metrics.jsonl")
+        self.loggers = open_loggers(cfg, self.run_dir)  # TensorBoard: the same lines
         self.t_start = time.perf_counter()
         self.last_ckpt = self.t_start
         self.last_eval: dict = {}
@@ -102,6 +104,8 @@ class LearnerLoop:
         rec = dict(base) if base is not None else self.snapshot()
         rec.update(extra or {})
         self.log.write(rec)
+        for logger in self.loggers:
+            logger.write(rec)
         return rec
 
     # --- the loop's parts ---
@@ -208,6 +212,8 @@ class LearnerLoop:
             self.record({"final": True})
         finally:
             self.log.close()
+            for logger in self.loggers:
+                logger.close()
             try:
                 from ddfg.analysis.plot import plot_runs
 

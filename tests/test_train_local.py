@@ -55,6 +55,10 @@ def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path):
     assert resumed[0]["updates"] >= end["updates"]
     assert resumed[-1]["env_steps"] >= 9000
 
+    # TensorBoard: every scalar of metrics.jsonl, read back with tensorboard's own reader,
+    # under its grouped tag at its env step (the first value of a step), none twice
+    assert_tensorboard_holds_the_metrics(run, more)
+
     # resuming with a setting that changes the run is refused and named
     p = ddfg("train", "--resume", f"run.dir={run}", "algo.lr_q=0.5", check=False)
     assert p.returncode != 0 and "algo.lr_q" in p.stderr
@@ -159,3 +163,33 @@ def test_local_run_refuses_a_taken_metrics_port_before_making_the_run(tmp_path):
     assert p.returncode != 0
     assert f"metrics.port {port}" in p.stderr
     assert not (tmp_path / "run").exists()
+
+
+def assert_tensorboard_holds_the_metrics(run: Path, lines: list[dict]) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from learner.loggers import scalars
+
+    # per tag, the lines' values in order, each step once and never going back: a
+    # background evaluation's line comes after a later round's and carries the counters of
+    # when it was due, which that tag already has
+    want: dict[str, dict[int, float]] = {}
+    for rec in lines:
+        for t, v in scalars(rec).items():
+            seen = want.setdefault(t, {})
+            if rec["env_steps"] > max(seen, default=-1):
+                seen[rec["env_steps"]] = v
+    evals = {r["env_steps"]: r["test_return_mean"] for r in lines if "test_return_mean" in r}
+    assert want["eval/test_return_mean"] == evals  # every evaluation is there
+    acc = EventAccumulator(str(run / "tensorboard"), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"eval/test_return_mean", "train/loss_q", "train/updates"} <= tags, tags
+    assert tags == set(want), set(want) ^ tags
+    for t in tags:
+        events = acc.Scalars(t)
+        steps = [e.step for e in events]
+        assert steps == sorted(set(steps)), (t, "a repeated or earlier step", steps)
+        got = {e.step: e.value for e in events}
+        assert got == pytest.approx(want[t], rel=1e-6), t  # float32 in the event files
+    assert "config" in "".join(acc.Tags().get("tensors", [])), acc.Tags()

@@ -64,6 +64,8 @@ transport:
   connect_deadline_s: 60.0   # retry an unreachable endpoint this long, then fail
 metrics:
   port: 9100
+logging:
+  tensorboard: true         # event files in <run.dir>/tensorboard (tensorboard --logdir runs)
 checkpoint:
   every_s: 300
   keep_q_buffer: false

@@ -60,10 +60,13 @@ class EpisodeReplay:
             elif f.name == "graph_logp" and not store_logp:
                 shape = (0,)
             self.data[f.name] = np.zeros((C, *shape) if shape != (0,) else (0,), dtype=dtype)
-        # per slot: env_steps (T), terminated, weights_version
+        # per slot: env_steps (T), terminated, weights_version, the episode's id (its
+        # insertion ordinal in this replay since the run began: 0, 1, 2, ...)
         self.lengths = np.zeros(C, dtype=np.int32)
         self.terminated = np.zeros(C, dtype=bool)
         self.weights_version = np.zeros(C, dtype=np.int64)
+        self.ids = np.zeros(C, dtype=np.int64)
+        self.on_insert = None  # called with the slot after each insert (the on-disk store)
         self.size, self.pos, self.inserted = 0, 0, 0
         # running reward moments (for normalisation by the std: a scale keeps the optimum)
         self.r_count, self.r_mean, self.r_m2 = 0, 0.0, 0.0
@@ -77,6 +80,14 @@ class EpisodeReplay:
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in self.data.values())
+
+    def id_range(self) -> tuple[int, int] | None:
+        """(first, last) id of the episodes stored now, oldest and newest; None if empty."""
+        if self.size == 0:
+            return None
+        return int(self.ids[(self.pos - self.size) % self.capacity]), int(
+            self.ids[(self.pos - 1) % self.capacity]
+        )
 
     def insert(self, ep) -> int:
         """Store one episode (attributes as ``protocol.messages.Episode``); returns its slot."""
@@ -96,9 +107,47 @@ class EpisodeReplay:
         r64 = np.asarray(ep.rewards, dtype=np.float64)
         self._update_moments(r64)
         self.r_sum[i], self.r_sq[i] = r64.sum(), (r64 * r64).sum()
+        self._advance(i)
+        if self.on_insert is not None:
+            self.on_insert(i)
+        return i
+
+    def _advance(self, i: int) -> None:
+        self.ids[i] = self.inserted
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         self.inserted += 1
+
+    # --- slots in their storage form (the on-disk store, learner.store) ---
+
+    def slot_fields(self) -> list[tuple[str, int, np.dtype, tuple[int, ...]]]:
+        """(name, rows beyond T, dtype, per-row shape) of each stored array, in order: a
+        slot's arrays hold ``T + extra`` rows (T+1 for obs ..., T for actions, rewards)."""
+        L = self.spec.episode_limit
+        return [
+            (k, v.shape[1] - L, v.dtype, v.shape[2:]) for k, v in self.data.items() if v.ndim > 1
+        ]
+
+    def slot_arrays(self, i: int) -> list[np.ndarray]:
+        """Views of slot ``i``'s arrays cut to its length, in ``slot_fields`` order."""
+        T = int(self.lengths[i])
+        return [self.data[k][i, : T + extra] for k, extra, _, _ in self.slot_fields()]
+
+    def put_stored(
+        self, arrays: list[np.ndarray], T: int, terminated: bool, weights_version: int, ep_id: int
+    ) -> int:
+        """Store an episode given in its storage form (``slot_arrays`` of some slot) under
+        id ``ep_id`` (later than every stored one); the running reward moments are left as
+        they are (the caller restores them). Returns its slot."""
+        i, d = self.pos, self.data
+        for (k, _, _, _), a in zip(self.slot_fields(), arrays):
+            d[k][i, : len(a)] = a  # (rows beyond: as insert leaves them, masked out)
+        self.lengths[i], self.terminated[i] = T, terminated
+        self.weights_version[i] = weights_version
+        r64 = d["rewards"][i, :T].astype(np.float64)
+        self.r_sum[i], self.r_sq[i] = r64.sum(), (r64 * r64).sum()
+        self.inserted = ep_id
+        self._advance(i)
         return i
 
     def _update_moments(self, r: np.ndarray) -> None:
@@ -183,7 +232,7 @@ class EpisodeReplay:
 
     # --- checkpointing (plain tensors and numbers only: loads with weights_only=True) ---
 
-    _PER_SLOT = ("lengths", "terminated", "weights_version", "r_sum", "r_sq")
+    _PER_SLOT = ("lengths", "terminated", "weights_version", "r_sum", "r_sq", "ids")
     # checkpoints from before the replay took the schema's names
     _OLD_NAMES = {"adj": "adjacency", "logp": "graph_logp", "version": "weights_version"}
 
@@ -218,5 +267,7 @@ class EpisodeReplay:
             r = np.where(valid, rewards[:n].astype(np.float64), 0.0)
             self.r_sum[:n], self.r_sq[:n] = r.sum(1), (r * r).sum(1)
         self.inserted = int(s["inserted"])
+        if "ids" not in s:  # a checkpoint from before the ids: the last n of those inserted
+            self.ids[:n] = self.inserted - n + np.arange(n)
         self.r_count = int(s["r_count"])
         self.r_mean, self.r_m2 = float(s["r_mean"]), float(s["r_m2"])

@@ -54,8 +54,10 @@ def test_save_then_load_round_trip(tmp_path):
     assert path.is_file()
     assert_same(load(path), obj)
     assert leftovers(path.parent) == []
-    # plain torch.load(weights_only=True) reads it too (no pickled code)
-    assert_same(torch.load(path, weights_only=True), obj)
+    # plain torch.load(weights_only=True) reads it too (no pickled code), with its digest
+    plain = torch.load(path, weights_only=True)
+    assert plain.pop("digest") == checkpoint.digest(obj)
+    assert_same(plain, obj)
 
 
 def test_save_overwrites_previous(tmp_path):
@@ -236,3 +238,82 @@ def test_stale_temp_files_of_dead_writers_are_removed(tmp_path):
     alive.write_bytes(b"in progress")
     save_atomic({"format": "x"}, target)
     assert target.exists() and not stale.exists() and alive.exists()
+
+
+# --- digest, previous.pt, a full disk -------------------------------------------------------
+
+
+def test_a_flipped_byte_in_a_tensor_fails_the_digest(tmp_path):
+    """torch.load itself reads such a file without complaint: only the digest sees it."""
+    path = tmp_path / "latest.pt"
+    obj = sample_obj()
+    save_atomic(obj, path)
+    data = bytearray(path.read_bytes())
+    at = data.find(obj["model"]["w"].numpy().tobytes())
+    assert at > 0
+    data[at + 5] ^= 0x01
+    path.write_bytes(data)
+    torch.load(path, weights_only=True)  # loads: the zip's CRCs are not checked
+    with pytest.raises(CheckpointError, match="digest") as ei:
+        load(path)
+    assert str(path) in str(ei.value)
+
+
+def test_a_checkpoint_from_before_the_digest_still_loads(tmp_path):
+    path = tmp_path / "old.pt"
+    torch.save(sample_obj(), path)
+    assert_same(load(path), sample_obj())
+
+
+def test_writing_latest_keeps_previous_and_a_damaged_latest_falls_back_to_it(tmp_path):
+    path = tmp_path / "latest.pt"
+    prev = checkpoint.previous_path(path)
+    assert checkpoint.load_latest(path) is None  # neither yet
+    save_atomic(sample_obj(1), path, previous=prev)
+    assert not prev.exists()
+    save_atomic(sample_obj(2), path, previous=prev)
+    assert load(prev)["step"] == 1 and load(path)["step"] == 2
+    assert leftovers(tmp_path) == []
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x40
+    path.write_bytes(data)
+    damage = []
+    state, used = checkpoint.load_latest(path, lambda what, detail: damage.append((what, detail)))
+    assert used == prev and state["step"] == 1
+    assert [w for w, _ in damage] == ["checkpoint_corrupt"] and str(path) in damage[0][1]
+    prev.write_bytes(b"garbage")  # both damaged: an error naming both
+    with pytest.raises(CheckpointError, match="no loadable checkpoint") as ei:
+        checkpoint.load_latest(path)
+    assert str(path) in str(ei.value) and str(prev) in str(ei.value)
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 1 MiB tmpfs (root only); skipped where mounting is not permitted."""
+    mnt = tmp_path / "tmpfs"
+    mnt.mkdir()
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
+        capture_output=True,
+        text=True,
+    )
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_a_full_disk_raises_enospc_and_keeps_the_checkpoint_before(small_tmpfs):
+    import errno
+
+    path = small_tmpfs / "latest.pt"
+    prev = checkpoint.previous_path(path)
+    save_atomic(sample_obj(1), path, previous=prev)
+    big = {**sample_obj(2), "w": torch.ones(400_000)}  # 1.6 MB: does not fit
+    with pytest.raises(OSError) as ei:
+        save_atomic(big, path, previous=prev)
+    assert ei.value.errno == errno.ENOSPC, ei.value
+    assert load(path)["step"] == 1 and not prev.exists()
+    assert leftovers(small_tmpfs) == []  # its temp file is gone: the space is free again

@@ -388,6 +388,7 @@ RESUMABLE_KEYS = {
     "transport.tls",
     "transport.connect_deadline_s",
     "checkpoint.keep_q_buffer",
+    "replay.persist",
 }
 
 

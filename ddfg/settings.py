@@ -156,6 +156,11 @@ class ReplayConfig:
     warmup_episodes: int = 0
     """Episodes owed no update: the first round comes update_every_episodes after them (the
     paper's code: 32, acted by epsilon ~1 at the start anyway); 0: from batch_episodes on."""
+    persist: Literal["auto", True, False] = "auto"
+    """Keep the Q replay on disk (run_dir/replay/: each episode appended once, by a writer
+    thread, a ring of q_episodes), so a restarted or resumed learner has the episodes it had;
+    checkpoints then hold no Q replay (checkpoint.keep_q_buffer is for persist off).
+    auto: on in every mode but local."""
 
 
 @dataclass

@@ -86,7 +86,10 @@ def _train(cfg: C.Config, args) -> int:
 
         signal.signal(signal.SIGTERM, on_term)
 
-        res = train_local(cfg, resume=args.resume, prepared=True)
+        try:
+            res = train_local(cfg, resume=args.resume, prepared=True)
+        except OSError as e:  # a full disk (StateWriteError): one line
+            return _fail(e)
         print(json.dumps(res, sort_keys=True))
         return 0
     if mode == "processes":

@@ -21,6 +21,7 @@ from ddfg.records import JsonlLog
 from ddfg.rollout import evaluate_policy
 from ddfg.spec import EnvSpec
 from learner import checkpoint as ckpt
+from learner import state as st
 from learner.ingest import Ingest
 from learner.learner import Learner
 from learner.metrics import LearnerMetrics
@@ -64,12 +65,20 @@ class LearnerLoop:
         self.learner = Learner(cfg, spec)
         self.ckpt_path = self.run_dir / "checkpoints" / "latest.pt"
         self.wall_offset, self.next_eval, self.extra_state = 0.0, 0, {}
-        if resume and self.ckpt_path.exists():
-            state = ckpt.load(self.ckpt_path)
-            check_checkpoint_config(state, cfg, self.ckpt_path)
+        self.damage = st.Damage(metrics)  # damaged state found on loading, by what
+        found = ckpt.load_latest(self.ckpt_path, self.damage) if resume else None
+        self.resumed_from = found[1] if found is not None else None  # latest.pt or previous
+        if found is not None:
+            state = found[0]
+            check_checkpoint_config(state, cfg, found[1])
             self.learner.load_state_dict(state["learner"])
             self.wall_offset, self.next_eval = float(state["wall_time"]), int(state["next_eval"])
             self.extra_state = dict(state.get("extra", {}))
+        # the on-disk Q replay (replay.persist): reloaded, and written from now on
+        self.store = st.open_store(
+            cfg, self.learner.q_replay, resume=resume, damage=self.damage, metrics=metrics
+        )
+        self.failed: OSError | None = None  # a write that failed (a full disk) stops the run
         self.ingest = Ingest(self.learner, cfg.run.id, metrics=metrics, max_pending=max_pending)
         self.eval_env = make_batch_env(cfg.env, cfg.eval.episodes, cfg.run.seed + EVAL_SEED_OFFSET)
         self.eval_policy = self.learner.algo.make_policy()
@@ -183,27 +192,52 @@ class LearnerLoop:
     def save(self, extra: dict | None = None) -> None:
         if extra is not None:
             self.extra_state = extra
-        ckpt.save_atomic(
-            {
-                "format": CHECKPOINT_FORMAT,
-                "config": C.stored_dict(self.cfg),
-                "learner": self.learner.state_dict(with_q_buffer=self.cfg.checkpoint.keep_q_buffer),
-                "wall_time": self.wall(),
-                "next_eval": self.next_eval,
-                "extra": self.extra_state,
-            },
-            self.ckpt_path,
-        )
+        with_q = self.cfg.checkpoint.keep_q_buffer and self.store is None
+        state = {
+            "format": CHECKPOINT_FORMAT,
+            "config": C.stored_dict(self.cfg),
+            "learner": self.learner.state_dict(with_q_buffer=with_q),
+            "wall_time": self.wall(),
+            "next_eval": self.next_eval,
+            "extra": self.extra_state,
+        }
+        try:
+            ckpt.save_atomic(state, self.ckpt_path, previous=ckpt.previous_path(self.ckpt_path))
+        except OSError as e:
+            if not st.is_write_failure(e):
+                raise
+            raise self.fail(e, self.ckpt_path) from None
         self.last_ckpt = time.perf_counter()
 
+    def check_writes(self) -> None:
+        """Raise the on-disk replay's failed write (a full disk) as the run's last line."""
+        if self.store is not None and self.store.error is not None:
+            raise self.fail(self.store.error, self.store.writing())
+
+    def fail(self, e: OSError, what=None) -> OSError:
+        """Stop on a failed write: ``close`` then keeps the last good checkpoint, writing
+        nothing more. Returns the error to raise (``StateWriteError``, one line)."""
+        if not isinstance(e, st.StateWriteError):
+            what = what or e.filename or f"a file in {self.run_dir}"
+            e = st.write_failure(e, what, self.ckpt_path, self.learner.env_steps)
+        self.failed = e
+        return e
+
     def close(self, extra: dict | None = None) -> None:
-        """Checkpoint, final record, curve: also on Ctrl-C, so a run is always loadable."""
+        """Checkpoint, final record, curve: also on Ctrl-C, so a run is always loadable.
+        After a failed write (``fail``): only close, the last good checkpoint stays."""
+        if self.failed is not None:
+            st.close_after_failure(self)
+            return
         try:
             try:
                 self._collect_eval(wait=True)  # an evaluation still running is recorded
             finally:
                 if self._eval_pool is not None:
                     self._eval_pool.shutdown(wait=True)
+            if self.store is not None:
+                self.store.close()  # what is queued is written
+                self.check_writes()
             self.save(extra)
             self.record({"final": True})
         finally:

@@ -34,10 +34,26 @@ class LearnerMetrics:
         self.actors_alive = Gauge("ddfg_actors_alive", "Actors with a live token", registry=r)
         self.replay = Gauge("ddfg_replay_episodes", "Episodes in a buffer", ["buffer"], registry=r)
         self.test_return = Gauge("ddfg_test_return", "Mean greedy test return", registry=r)
+        self.damaged = Counter(
+            "ddfg_state_damaged",
+            "Damaged state found on loading (torn/corrupt replay segment, corrupt checkpoint)",
+            ["what"],
+            registry=r,
+        )
+        self.store_dropped = Counter(
+            "ddfg_replay_store_dropped",
+            "Episodes not written to the on-disk replay (its writer fell behind)",
+            registry=r,
+        )
 
     def register_actors(self, ingest) -> None:
         """Export the per-actor families of ``ingest`` (an ``Ingest``), read at each scrape."""
         self.registry.register(ActorCollector(ingest))
+
+    def register_replay(self, loop) -> None:
+        """Export the Q replay's ids and its on-disk store (a ``LearnerLoop``'s), read at
+        each scrape."""
+        self.registry.register(ReplayCollector(loop))
 
     def serve(self, port: int, addr: str = "127.0.0.1"):
         """Expose /metrics; a port in use raises OSError naming it."""
@@ -78,6 +94,35 @@ class ActorCollector:
         yield eps
         yield last
         yield count
+
+
+class ReplayCollector:
+    """Read at scrape time: ``ddfg_replay_first_id`` / ``ddfg_replay_last_id`` (ids of the
+    oldest and newest episode in the Q replay, -1 when empty) and, with ``replay.persist``,
+    ``ddfg_replay_store_queue`` (episodes waiting for the writer),
+    ``ddfg_replay_store_episodes`` (on disk) and ``ddfg_replay_store_written_total``."""
+
+    def __init__(self, loop):
+        self.loop = loop
+
+    def collect(self):
+        ids = self.loop.learner.q_replay.id_range() or (-1, -1)
+        for name, what, v in (("first", "oldest", ids[0]), ("last", "newest", ids[1])):
+            g = GaugeMetricFamily(f"ddfg_replay_{name}_id", f"Id of the {what} Q replay episode")
+            g.add_metric([], v)
+            yield g
+        store = self.loop.store
+        if store is None:
+            return
+        yield GaugeMetricFamily(
+            "ddfg_replay_store_queue", "Episodes waiting for the replay writer", store.queued()
+        )
+        yield GaugeMetricFamily(
+            "ddfg_replay_store_episodes", "Episodes in the on-disk replay", store.episodes_on_disk()
+        )
+        yield CounterMetricFamily(
+            "ddfg_replay_store_written", "Episodes written to the on-disk replay", store.written
+        )
 
 
 def metrics_addr(cfg: C.Config) -> str:

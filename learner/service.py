@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ddfg import config as C
+from learner import state as st
 from learner.ingest import QUEUE_FULL
 from learner.loop import LearnerLoop
 from learner.metrics import LearnerMetrics, metrics_addr
@@ -89,17 +90,19 @@ class LearnerService:
         )
         self.run = cfg.run.id
         self.metrics.register_actors(self.loop.ingest)
+        self.metrics.register_replay(self.loop)
         lr = self.loop.learner
         self.metrics.weights_version.set(lr.version)  # a resumed run's, before any update
-        if resume and self.loop.ckpt_path.exists():
+        if self.loop.resumed_from is not None:
             log.info(
                 "resumed %s at env_steps=%d updates=%d version=%d",
-                self.loop.ckpt_path,
+                self.loop.resumed_from,
                 lr.env_steps,
                 lr.updates,
                 lr.version,
             )
-            self.loop.record({"resumed": True})
+            # (with replay.persist, the replay may hold episodes newer than the checkpoint)
+            self.loop.record({"resumed": True, **st.replay_status(lr.q_replay, self.loop.store)})
         else:
             self.loop.save()  # a run killed before its first periodic checkpoint still resumes
 
@@ -158,6 +161,17 @@ class LearnerService:
         self._publish(self.loop.latest_weights)
 
     def poll(self, timeout_s: float = 0.05, *, drain: bool = False) -> bool:
+        """``_poll``; a write that fails (a full disk) stops the run with one line
+        (``StateWriteError``), the last good checkpoint kept."""
+        try:
+            self.loop.check_writes()
+            return self._poll(timeout_s, drain=drain)
+        except OSError as e:
+            if not st.is_write_failure(e):
+                raise
+            raise self.loop.fail(e) from None
+
+    def _poll(self, timeout_s: float, *, drain: bool) -> bool:
         """One pass of the loop: evaluate when due; unless the budget is spent, take one
         queued episode (waiting up to ``timeout_s``), or with ``drain`` every queued one
         until the budget is reached, then train as the update-to-data ratio allows;

@@ -49,6 +49,7 @@ replay:
   update_every_episodes: 4   # one update round per this many new episodes
   updates_per_round: 4       # gradient steps per round
   warmup_episodes: 0         # no update before the Q replay holds this many (paper's code: 32)
+  persist: auto              # Q replay on disk in run_dir/replay: auto (not local) | true | false
 eval:
   every_env_steps: 2000
   episodes: 10

@@ -13,7 +13,6 @@ from __future__ import annotations
 import collections
 import errno
 import logging
-import time
 from pathlib import Path
 
 from learner import checkpoint as ckpt
@@ -59,10 +58,7 @@ def open_store(cfg, replay, *, resume: bool, damage: Damage, metrics=None):
     if not resume:
         for old in [*root.glob("seg-*.rpl"), *root.glob("seg-*.rpl.damaged")]:
             old.unlink()  # a new run in this directory starts with an empty replay
-    t = time.perf_counter()
-    n = store.load()
-    store.load_s = time.perf_counter() - t
-    if n:
+    if store.load():
         first, last = replay.id_range()
         log.info(
             "replay: %d episodes (ids %d..%d) reloaded from %s in %.2f s",
@@ -85,7 +81,7 @@ def replay_status(replay, store) -> dict:
         "replay_last_id": None if ids is None else ids[1],
     }
     if store is not None:
-        out["replay_reload_s"] = round(getattr(store, "load_s", 0.0), 3)
+        out["replay_reload_s"] = round(store.load_s, 3)
     return out
 
 

@@ -88,6 +88,7 @@ class ReplayStore:
         self.error: OSError | None = None  # the writer's (a full disk): the caller raises it
         self.written = self.dropped = self.unwritten = 0
         self.bytes_written = 0
+        self.load_s = 0.0  # how long load() took
         self._fd: int | None = None
         self._abandon = False
         self._thread: threading.Thread | None = None
@@ -99,6 +100,7 @@ class ReplayStore:
         """Read the segments into the replay (emptied first when there are any); returns
         the episodes read. The replay then holds the newest ``capacity`` of them, in
         order, with the reward moments it had when it took the newest."""
+        t = time.perf_counter()
         self.root.mkdir(parents=True, exist_ok=True)
         paths = sorted(self.root.glob("seg-*.rpl"))
         rp, n, moments = self.replay, 0, None
@@ -114,6 +116,7 @@ class ReplayStore:
             self.segments.append([_first_id(path), count, path])
         if moments is not None:
             rp.r_count, rp.r_mean, rp.r_m2 = moments
+        self.load_s = time.perf_counter() - t
         return n
 
     def _load_segment(self, path: Path):

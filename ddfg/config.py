@@ -392,6 +392,7 @@ RESUMABLE_KEYS = {
     "transport.connect_deadline_s",
     "checkpoint.keep_q_buffer",
     "logging.tensorboard",
+    "replay.persist",
 }
 
 

@@ -18,7 +18,7 @@ def decode_weights(data: bytes, run_id: str, expected: dict | None = None) -> We
 
 
 def apply_weights(worker, w: Weights) -> None:
-    worker.set_weights(w.tensors, w.version, w.env_steps, late_start=w.late_start)
+    worker.set_weights(w.tensors, w.version, w.env_steps, schedule_state=w.schedule_state)
 
 
 def expected_shapes(policy) -> dict:

@@ -8,15 +8,17 @@ The same class runs in local mode, in actor processes, on Ray and in evaluation.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import functools
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from ddfg import schedule
 from ddfg.algos.base import Policy
 from ddfg.envs.registry import make_batch_env
-from ddfg.schedule import as_schedule, linear, shift_for
+from ddfg.schedule import as_schedule, linear
 from protocol.schema import ARRAYS, EpisodeRecord, EpisodeSpec
 
 if TYPE_CHECKING:
@@ -44,7 +46,7 @@ class ActorWorker:
         stagger: bool = False,
         explore_bias: Callable[[int], float] | float = 0.0,
         explore_bias_prob: float = 1.0,
-        late_floor: int | None = None,
+        schedules: Callable[[int, Mapping[str, float]], Mapping[str, float]] | None = None,
     ):
         """``stagger``: env i's first episode is cut (time-limit truncation, bootstrapped by
         the learner like any other) after ``limit * (i + 1) // B`` steps, so that the B
@@ -53,18 +55,24 @@ class ActorWorker:
         ``explore_bias``: ``algo.explore_bias_std``, or its schedule by global env steps;
         each env's z [A] is drawn at each of its episode starts (0 at step 0: no draws, the
         streams as without it); ``explore_bias_prob``: the chance that an episode's z is
-        drawn at all (else 0); ``late_floor``: with ``algo.late_switch_return``, the step
-        the bias schedule's anneal was set to start at (``explore_bias_anneal_start``): it
-        moves to the learner's ``late_start`` (full bias until the learner sends one)."""
+        drawn at all (else 0). ``schedules``: the acting schedules, (the learner's env
+        steps, the schedule state of the last weights) -> ``{"epsilon", "explore_bias"}``
+        (``ddfg.schedule.acting_values`` for the run's settings, as ``make_actor`` passes
+        it); given, it replaces ``epsilon`` and ``explore_bias``."""
         self.env, self.policy = env, policy
         self.actor_id, self.incarnation, self.seed = actor_id, incarnation, seed
-        self.epsilon = as_schedule(epsilon)
+        if schedules is None:
+            eps_at, bias_at = as_schedule(epsilon), as_schedule(explore_bias)
+
+            def schedules(steps, _state):
+                return {"epsilon": eps_at(steps), "explore_bias": bias_at(steps)}
+
+        self.schedules = schedules
+        self.schedule_state: dict[str, float] = {}  # the last weights' (none yet)
         self.greedy_graph = greedy_graph
-        self.explore_bias = as_schedule(explore_bias)
-        self.bias_on = self.explore_bias(0) > 0  # annealed to 0 later: z still drawn
+        # annealed to 0 later: z still drawn
+        self.bias_on = self.schedules(0, {})["explore_bias"] > 0
         self.explore_bias_prob = float(explore_bias_prob)
-        self.late_floor = late_floor
-        self.late_shift = shift_for(late_floor is not None, None, late_floor or 0)
         self.gen = torch.Generator().manual_seed(seed)
         # z has its own stream: the bias, on or annealed off, leaves the others' draws alone
         self.bias_gen = torch.Generator().manual_seed(seed + 7_919)
@@ -111,20 +119,25 @@ class ActorWorker:
         tensors: dict,
         version: int,
         global_env_steps: int | None = None,
-        late_start: int | None = None,
+        schedule_state: Mapping[str, float] | None = None,
     ):
-        """Apply published weights (between steps); ``late_start``: the learner's
-        ``LateSwitch.start`` (-1 or None: not yet), which moves the bias schedule."""
+        """Apply published weights (between steps); ``schedule_state``: the run's schedule
+        state published with them (``Weights.schedule_state``; None: none), which the
+        acting schedules read from now on."""
         self.policy.load_weights(tensors)
         self.weights_version = int(version)
         if global_env_steps is not None:
             self.global_env_steps = int(global_env_steps)
-        self.late_shift = shift_for(self.late_floor is not None, late_start, self.late_floor or 0)
+        self.schedule_state = dict(schedule_state or {})
+
+    def acting_values(self) -> Mapping[str, float]:
+        """The acting schedules now: at the learner's env steps (as this actor counts them
+        on from the last weights) and the last weights' schedule state."""
+        return self.schedules(self.global_env_steps, self.schedule_state)
 
     def bias_scale(self) -> float:
-        """explore_bias's scale now: its schedule at the learner's env steps, moved by the
-        late switch (full until it fires)."""
-        return self.explore_bias(self.global_env_steps - self.late_shift)
+        """explore_bias's scale now (``acting_values``)."""
+        return self.acting_values()["explore_bias"]
 
     def _record_obs(self, envs: np.ndarray, **step: np.ndarray) -> None:
         """Store step t of the envs ``envs``: the arrays of the (T+1)-long fields."""
@@ -134,8 +147,9 @@ class ActorWorker:
 
     def step(self) -> list[EpisodeRecord]:
         """One step of every env; returns the episodes that ended in it."""
-        eps = self.epsilon(self.global_env_steps)
-        scale = 0.0 if self.bias_z is None else self.bias_scale()
+        values = self.acting_values()
+        eps = values["epsilon"]
+        scale = 0.0 if self.bias_z is None else values["explore_bias"]
         bias = {"action_bias": scale * self.bias_z} if scale > 0 else {}
         out = self.policy.act(
             self.obs,
@@ -343,7 +357,8 @@ def _tagged(worker: ActorWorker):
 
 
 def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> ActorWorker:
-    """An actor's worker: its own env seeds (per actor and incarnation) and epsilon schedule."""
+    """An actor's worker: its own env seeds (per actor and incarnation); its epsilon and
+    action bias are ``ddfg.schedule.acting_values`` of the run's settings."""
     a = cfg.algo
     seed = cfg.run.seed + 10_000 * (actor_id + 1) + 101 * incarnation
     return ActorWorker(
@@ -352,14 +367,7 @@ def make_actor(cfg: C.Config, policy, *, actor_id: int, incarnation: int) -> Act
         actor_id=actor_id,
         incarnation=incarnation,
         seed=seed,
-        epsilon=linear_epsilon(a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps),
         stagger=cfg.run.stagger_episodes,
-        explore_bias=linear(
-            a.explore_bias_std,
-            0.0 if a.explore_bias_anneal_steps > 0 else a.explore_bias_std,
-            a.explore_bias_anneal_steps,
-            a.explore_bias_anneal_start,
-        ),
         explore_bias_prob=a.explore_bias_prob,
-        late_floor=None if a.late_switch_return is None else a.explore_bias_anneal_start,
+        schedules=functools.partial(schedule.acting_values, a),
     )

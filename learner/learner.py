@@ -72,6 +72,12 @@ class Learner:
             a.late_switch_return, a.late_switch_evals, a.explore_bias_anneal_start
         )
 
+    @property
+    def schedule_state(self) -> dict[str, float]:
+        """The run's schedule state (``ddfg.schedule``): what the schedules read besides
+        the settings and the env steps; published with the weights."""
+        return self.late_switch.state
+
     # --- data in ---
 
     def insert(self, ep) -> None:
@@ -106,7 +112,7 @@ class Learner:
         t0 = time.perf_counter()
         stats: dict[str, list[float]] = {}
         job = running = None
-        values = schedule.learner_values(self.cfg.algo, self.env_steps, self.late_switch.state)
+        values = schedule.learner_values(self.cfg.algo, self.env_steps, self.schedule_state)
         if (
             self.graph_buffer is not None
             and len(self.graph_buffer) > 0

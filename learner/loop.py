@@ -226,6 +226,6 @@ class LearnerLoop:
                 learner_step=lr.updates,
                 env_steps=lr.env_steps,
                 tensors=tensors,
-                late_start=-1 if lr.late_switch.start is None else lr.late_switch.start,
+                schedule_state=lr.schedule_state,
             )
         )

@@ -1,12 +1,13 @@
 """msgpack encoding of the messages: ``encode(msg) -> bytes``, ``decode(bytes) -> msg``.
 
-Wire format (schema 2): one msgpack map with sorted str keys: ``schema``, ``kind``, ``run``,
+Wire format (schema 3): one msgpack map with sorted str keys: ``schema``, ``kind``, ``run``,
 ``sender`` and the fields of the kind (``protocol.messages``). An array is a map
 ``{"data": bin, "dtype": name, "shape": [int, ...]}`` with ``name`` in ``DTYPES`` and data in
 little-endian C order; bool arrays are bit-packed (``np.packbits`` of the flat array, big bit
-order, zero padding). A dict of arrays is a map name -> array map. Floats are float64, ints
-msgpack ints. No ext types and no pickle, ever. Encoding is deterministic, so the same
-message always gives the same bytes (the golden files depend on it).
+order, zero padding). A dict of arrays is a map name -> array map, a dict of floats a map
+name -> float (finite). Floats are float64, ints msgpack ints. No ext types and no pickle,
+ever. Encoding is deterministic, so the same message always gives the same bytes (the
+golden files depend on it).
 
 ``decode`` raises only ``ProtocolError`` on bad input, whatever the bytes are.
 """
@@ -81,6 +82,10 @@ def _enc_value(wire: str, v: Any, where: str) -> Any:
         if not isinstance(v, Mapping) or not all(isinstance(k, str) for k in v):
             raise ProtocolError(BAD_TYPE, f"{where}: expected dict[str, array]")
         return {k: _enc_array(v[k], f"{where}[{k}]") for k in sorted(v)}
+    if wire == "floats":
+        if not isinstance(v, Mapping) or not all(isinstance(k, str) for k in v):
+            raise ProtocolError(BAD_TYPE, f"{where}: expected dict[str, float]")
+        return {k: _enc_value("float", v[k], f"{where}[{k}]") for k in sorted(v)}
     raise AssertionError(wire)
 
 
@@ -147,6 +152,12 @@ def _dec_value(wire: str, v: Any, where: str, choices: tuple[str, ...] | None) -
         if not all(type(k) is str for k in v):
             raise ProtocolError(BAD_TYPE, f"{where}: names must be str")
         return {k: _dec_array(a, f"{where}[{k}]") for k, a in v.items()}
+    if wire == "floats":
+        if not isinstance(v, dict):
+            raise ProtocolError(BAD_TYPE, f"{where}: expected a map of floats")
+        if not all(type(k) is str for k in v):
+            raise ProtocolError(BAD_TYPE, f"{where}: names must be str")
+        return {k: _dec_value("float", x, f"{where}[{k}]", None) for k, x in v.items()}
     raise AssertionError(wire)
 
 

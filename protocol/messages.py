@@ -1,8 +1,9 @@
-"""The messages of the wire protocol (schema 2), as plain dataclasses.
+"""The messages of the wire protocol (schema 3), as plain dataclasses.
 
 Every message carries ``schema`` (protocol version), ``kind`` (a class constant), ``run``
 (the run id) and ``sender`` (``"actor/3"``, ``"learner"``). Fields are keyword-only.
-Each field's wire type is in its metadata (``wire``: int, float, str, bool, array, arrays;
+Each field's wire type is in its metadata (``wire``: int, float, str, bool, array, arrays,
+floats;
 ``choices`` for enumerations); ``protocol.codec`` reads it, so adding a field here changes
 the format and needs a ``SCHEMA_VERSION`` bump (the golden-bytes test enforces this).
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from protocol.schema import ARRAY_NAMES, EPISODE_FIELDS, describe, python_type
 
-SCHEMA_VERSION = 2  # 2: Weights.late_start
+SCHEMA_VERSION = 3  # 2: Weights.late_start; 3: Weights.schedule_state replaces it
 
 # dtype names allowed on the wire (data always little-endian)
 DTYPES = ("bool", "uint8", "int8", "int16", "int32", "int64", "float16", "float32", "float64")
@@ -98,8 +99,9 @@ Episode = dataclasses.make_dataclass(
 class Weights(Message):
     """A published set of network weights. ``hash`` = ``weights_hash(tensors)``;
     ``env_steps`` is the learner's global count (actors anneal epsilon by it);
-    ``late_start``: the env step at which ``algo.late_switch_return`` started the late
-    phase, -1 while it has not (or without the switch); actors move their schedules by it."""
+    ``schedule_state``: the run's schedule state, name -> finite float, as the learner's
+    ``ddfg.schedule`` publishes it (opaque here): actors evaluate their schedules from it
+    and their own count of env steps."""
 
     KIND: ClassVar[str] = "weights"
 
@@ -108,7 +110,7 @@ class Weights(Message):
     env_steps: int = _f("int")
     hash: str = _f("str")
     tensors: dict[str, np.ndarray] = _f("arrays")
-    late_start: int = _f("int", default=-1)
+    schedule_state: dict[str, float] = _f("floats", default_factory=dict)
 
 
 @dataclass(kw_only=True, eq=False)
@@ -200,7 +202,7 @@ def make_weights(
     learner_step: int,
     env_steps: int,
     tensors: Mapping[str, Any],
-    late_start: int = -1,
+    schedule_state: Mapping[str, float] | None = None,
 ) -> Weights:
     """Weights with the hash filled in. ``tensors``: name -> array-like (CPU torch tensors
     work: they convert through ``np.asarray``; call ``.detach()`` first)."""
@@ -213,5 +215,5 @@ def make_weights(
         env_steps=int(env_steps),
         hash=weights_hash(arrays),
         tensors=arrays,
-        late_start=int(late_start),
+        schedule_state={str(k): float(v) for k, v in (schedule_state or {}).items()},
     )

@@ -150,10 +150,14 @@ def validate_weights(
             raise ProtocolError(BAD_TYPE, f"{name} is {type(v).__name__}")
         if v < 0:
             raise ProtocolError(SPEC, f"{name} = {v} < 0")
-    if not _is_int(w.late_start):
-        raise ProtocolError(BAD_TYPE, f"late_start is {type(w.late_start).__name__}")
-    if w.late_start < -1:
-        raise ProtocolError(SPEC, f"late_start = {w.late_start} < -1")
+    state = w.schedule_state
+    if not isinstance(state, Mapping) or not all(
+        isinstance(k, str) and isinstance(v, float) for k, v in state.items()
+    ):
+        raise ProtocolError(BAD_TYPE, "schedule_state must be a dict of str -> float")
+    bad = sorted(k for k, v in state.items() if not math.isfinite(v))
+    if bad:
+        raise ProtocolError(NON_FINITE, f"schedule_state {bad}")
     if not isinstance(w.tensors, Mapping) or not all(
         isinstance(t, np.ndarray) for t in w.tensors.values()
     ):

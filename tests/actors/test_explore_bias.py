@@ -106,19 +106,24 @@ def test_an_annealed_bias_leans_until_its_schedule_ends_then_acts_as_without_it(
     cfg = C.load_config(None, TINY + over + ["algo.explore_bias_anneal_steps=50"])
     policy = build(cfg, env_spec(cfg)).make_policy()
     w = make_actor(cfg, policy, actor_id=0, incarnation=0)
-    assert w.explore_bias(99) == 1e6 and w.explore_bias(125) == 5e5 and w.explore_bias(150) == 0
+    for steps, std in ((99, 1e6), (125, 5e5), (150, 0)):
+        w.global_env_steps = steps
+        assert w.bias_scale() == std
     w.global_env_steps = 0  # before the anneal: each agent follows its episode's z
     z, avail = w.bias_z.clone(), torch.as_tensor(w.avail, dtype=torch.bool)
-    w.epsilon = lambda _s: 0.0
+    acting = w.schedules  # ddfg.schedule.acting_values of cfg.algo
+
+    def greedy(steps, state):  # the bias schedule, without epsilon
+        return {**acting(steps, state), "epsilon": 0.0}
+
+    w.schedules = greedy
     w.step()
     keep = torch.from_numpy(w.t > 0)  # an env cut by the stagger forgot its last action
     expect = torch.where(avail, z.unsqueeze(1).expand_as(avail), -torch.inf).argmax(-1)
     assert keep.sum() >= 2 and torch.equal(w.prev[keep], expect[keep])
     # past the anneal: the same actions as a bias-free worker with the same weights
     ref = ActorWorker(make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.0)
-    late = ActorWorker(
-        make_batch_env(cfg.env, 4, 3), policy, seed=1, epsilon=0.0, explore_bias=w.explore_bias
-    )
+    late = ActorWorker(make_batch_env(cfg.env, 4, 3), policy, seed=1, schedules=greedy)
     late.global_env_steps = 150
     assert late.bias_z is not None
     for _ in range(30):
@@ -135,7 +140,8 @@ LATE_BIAS = ["algo.explore_bias_std=2", "algo.explore_bias_anneal_start=1000"] +
 
 def test_the_late_switch_holds_the_bias_until_the_learner_starts_the_late_phase():
     """With ``algo.late_switch_return`` the actors' bias schedule (full, then annealed from
-    explore_bias_anneal_start) waits for the learner's ``late_start`` and counts from it."""
+    explore_bias_anneal_start) waits for the learner's ``late_start`` (the schedule state
+    published with the weights) and counts from it."""
     from ddfg.rollout import make_actor
 
     cfg = C.load_config(None, TINY + LATE_BIAS + ["algo.late_switch_return=10"])
@@ -144,12 +150,14 @@ def test_the_late_switch_holds_the_bias_until_the_learner_starts_the_late_phase(
     tensors = {k: v.clone() for k, v in policy.state_dict().items()}
     w.set_weights(tensors, 1, global_env_steps=5000)  # far past 1000: no late_start yet
     assert w.bias_scale() == 2.0
-    w.set_weights(tensors, 2, global_env_steps=5000, late_start=-1)
+    w.set_weights(tensors, 2, global_env_steps=5000, schedule_state={"late_start": -1.0})
     assert w.bias_scale() == 2.0
-    w.set_weights(tensors, 3, global_env_steps=5050, late_start=5000)  # halfway down
+    fired = {"late_start": 5000.0}
+    w.set_weights(tensors, 3, global_env_steps=5050, schedule_state=fired)  # halfway down
     assert w.bias_scale() == pytest.approx(1.0)
-    w.set_weights(tensors, 4, global_env_steps=5100, late_start=5000)
+    w.set_weights(tensors, 4, global_env_steps=5100, schedule_state=fired)
     assert w.bias_scale() == 0.0
     fixed = make_actor(C.load_config(None, TINY + LATE_BIAS), policy, actor_id=0, incarnation=0)
-    fixed.set_weights(tensors, 1, global_env_steps=1050, late_start=-1)  # no switch: by steps
+    # no switch: by steps
+    fixed.set_weights(tensors, 1, global_env_steps=1050, schedule_state={"late_start": -1.0})
     assert fixed.bias_scale() == pytest.approx(1.0)

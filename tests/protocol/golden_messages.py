@@ -64,7 +64,7 @@ def golden_messages() -> dict[str, Message]:
             "steps": np.array([3], dtype=np.int64),
             "mask": np.array([True, False, True], dtype=bool),
         },
-        late_start=240_000,
+        schedule_state={"b_start": 240_000.0, "a_rate": -0.5},
     )
     return {
         "episode": _episode(),

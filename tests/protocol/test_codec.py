@@ -1,4 +1,4 @@
-"""Encoding round trips (hypothesis), determinism and the golden bytes of schema 2."""
+"""Encoding round trips (hypothesis), determinism and the golden bytes of schema 3."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def test_wire_layout_is_documented_form():
     # the map layout other implementations would rely on
     obj = msgpack.unpackb((GOLDEN_DIR / "episode.bin").read_bytes(), raw=False)
     assert list(obj) == sorted(obj)
-    assert obj["schema"] == 2 and obj["kind"] == "episode" and obj["run"] == "golden-run"
+    assert obj["schema"] == 3 and obj["kind"] == "episode" and obj["run"] == "golden-run"
     adj = obj["adjacency"]
     assert set(adj) == {"data", "dtype", "shape"} and adj["dtype"] == "bool"
     assert adj["shape"] == [4, 2, 2] and len(adj["data"]) == 2  # 16 bits, packed
@@ -126,6 +126,34 @@ def test_valid_episode_round_trip(T, seed):
     back = decode(encode(ep), run="test", expect=Episode)
     assert back == ep
     assert back.adjacency.dtype == np.bool_ and back.adjacency.shape == ep.adjacency.shape
+
+
+def test_schedule_state_is_a_sorted_map_of_floats_and_old_weights_are_rejected():
+    """Schema 3: Weights carry ``schedule_state`` (name -> float, keys sorted on the wire)
+    where schema 2 had ``late_start``; a schema-2 message gets ``schema``, as any other
+    version does, and one that carries a non-float or a non-finite value is rejected."""
+    w = golden_messages()["weights"]
+    obj = msgpack.unpackb(encode(w), raw=False)
+    assert obj["schedule_state"] == {"a_rate": -0.5, "b_start": 240_000.0}
+    assert list(obj["schedule_state"]) == ["a_rate", "b_start"] and "late_start" not in obj
+    assert decode(encode(w)).schedule_state == w.schedule_state
+    old = {k: v for k, v in obj.items() if k != "schedule_state"}
+    old.update(schema=2, late_start=240_000)
+    with pytest.raises(ProtocolError) as e:
+        decode(msgpack.packb(old, use_bin_type=True))
+    assert e.value.reason == errors.SCHEMA
+    for bad, why in (
+        ({"a": 1}, errors.BAD_TYPE),
+        ({"a": "x"}, errors.BAD_TYPE),
+        ({"a": float("nan")}, errors.NON_FINITE),
+        ([1.0], errors.BAD_TYPE),
+    ):
+        with pytest.raises(ProtocolError) as e:
+            decode(msgpack.packb({**obj, "schedule_state": bad}, use_bin_type=True))
+        assert e.value.reason == why, bad
+    with pytest.raises(ProtocolError) as e:
+        encode(dataclasses.replace(w, schedule_state={"a": "x"}))
+    assert e.value.reason == errors.BAD_TYPE
 
 
 def test_big_endian_and_strided_arrays_encode_canonically():

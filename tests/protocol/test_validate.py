@@ -221,9 +221,13 @@ def test_validate_weights():
     nan = _w(w=np.array([1.0, np.nan], np.float32))
     assert reason(validate_weights, nan) == errors.NON_FINITE
     assert reason(validate_weights, dataclasses.replace(_w(), version=-1)) == errors.SPEC
-    # late_start: -1 (no late phase yet) or an env step
-    validate_weights(dataclasses.replace(_w(), late_start=-1))
-    validate_weights(dataclasses.replace(_w(), late_start=700_000))
-    assert reason(validate_weights, dataclasses.replace(_w(), late_start=-2)) == errors.SPEC
-    assert reason(validate_weights, dataclasses.replace(_w(), late_start=1.5)) == errors.BAD_TYPE
+    # schedule_state: an opaque map of names to finite floats (what it means is ddfg's)
+    validate_weights(dataclasses.replace(_w(), schedule_state={}))
+    validate_weights(dataclasses.replace(_w(), schedule_state={"a": -1.0, "b": 7e5}))
+    state = dataclasses.replace(_w(), schedule_state={"a": 1})
+    assert reason(validate_weights, state) == errors.BAD_TYPE
+    state = dataclasses.replace(_w(), schedule_state={3: 1.0})
+    assert reason(validate_weights, state) == errors.BAD_TYPE
+    state = dataclasses.replace(_w(), schedule_state={"a": float("inf")})
+    assert reason(validate_weights, state) == errors.NON_FINITE
     assert reason(validate_weights, random_episode(SPEC, 1, run=RUN)) == errors.KIND

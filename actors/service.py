@@ -64,7 +64,7 @@ class ActorService:
     ):
         """``flow_control``: pause while ahead of our share of what the learner used (off
         in local mode, where the learner takes every episode between two steps)."""
-        from ddfg.algos import build
+        from ddfg.algos import acting_policy
         from ddfg.envs.registry import env_spec
         from ddfg.rollout import make_actor
 
@@ -75,10 +75,10 @@ class ActorService:
         self.run = cfg.run.id
         self.sender = f"actor/{actor_id}"
         self.flow_control = flow_control
-        # inference-only: the algorithm object is built once to make its policy; its random
+        # inference-only: the family's acting network alone (no learner side); its random
         # init is replaced by the learner's weights, so it leaves the global RNG alone
         with torch.random.fork_rng():
-            policy = build(cfg, env_spec(cfg)).make_policy()
+            policy = acting_policy(cfg, env_spec(cfg))
         self.worker = make_actor(cfg, policy, actor_id=actor_id, incarnation=incarnation)
         self.expected = expected_shapes(policy)
         self._latest: bytes | None = None

@@ -5,8 +5,8 @@ A family is one module in this package plus one YAML under ``deploy/configs/algo
 its module is found by scanning the package (no import list to keep), and its settings
 dataclass (a subclass of ``ddfg.settings.AlgoConfig``, the settings every family reads) is
 what ``cfg.algo`` becomes when ``algo.name`` picks it. Service code (actors, learner) only
-calls ``build`` and the ``Algorithm``/``Policy`` interfaces in ``ddfg.algos.base``; it
-never names an algorithm.
+calls ``build`` (actors: ``acting_policy``) and the ``Algorithm``/``Policy`` interfaces
+in ``ddfg.algos.base``; it never names an algorithm.
 """
 
 from __future__ import annotations
@@ -57,6 +57,12 @@ def build(cfg, spec) -> Algorithm:
     return get(cfg.algo.name)(cfg, spec)
 
 
+def acting_policy(cfg, spec) -> Policy:
+    """Only the acting network of ``cfg.algo.name``'s family (``Algorithm.acting_policy``):
+    what actors run, without building the learner's side."""
+    return get(cfg.algo.name).acting_policy(cfg, spec)
+
+
 def _load() -> None:
     # Every module of this package (and of whatever else is on its __path__) is imported
     # once, so a family registers by existing; import order never matters.
@@ -65,4 +71,13 @@ def _load() -> None:
             importlib.import_module(f"{__name__}.{mod.name}")
 
 
-__all__ = ["Algorithm", "Policy", "register", "build", "get", "known", "settings_of"]
+__all__ = [
+    "Algorithm",
+    "Policy",
+    "acting_policy",
+    "build",
+    "get",
+    "known",
+    "register",
+    "settings_of",
+]

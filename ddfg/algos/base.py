@@ -169,6 +169,21 @@ class Algorithm:
     device = torch.device("cpu")
     # whether its policy's ``decide`` takes ``action_bias`` (``algo.explore_bias_std``)
     supports_action_bias: bool = False
+    # the class of ``acting_net``: what ``acting_policy`` builds (None: it is overridden)
+    policy_cls: type[Policy] | None = None
+
+    @classmethod
+    def acting_policy(cls, cfg, spec) -> Policy:
+        """An inference-only acting network alone, for actors: no optimisers, target
+        networks or learner-only modules. Its weights are a fresh init, there to be
+        replaced by published ones (``Policy.load_weights``); the same class, names and
+        shapes as ``make_policy``'s. Default: ``policy_cls(cfg, spec)``; a family whose
+        acting network is built otherwise overrides this."""
+        if cls.policy_cls is None:
+            raise NotImplementedError(f"{cls.name}: set policy_cls or override acting_policy")
+        pol = cls.policy_cls(cfg, spec)
+        pol.requires_grad_(False)
+        return pol
 
     def __init__(self, cfg, spec):
         self.cfg, self.spec = cfg, spec

@@ -85,7 +85,7 @@ class PairwiseCG(Algorithm):
     """The learner's side of a pairwise coordination graph: DQN with double Q through the
     family's solver on the stored next-step graph, hard target copies."""
 
-    policy_cls: type[PairwisePolicy]
+    policy_cls: type[PairwisePolicy]  # each solver's own (DCG, CASEC, SOPCG)
 
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)

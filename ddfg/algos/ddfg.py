@@ -404,11 +404,12 @@ class DDFG(Algorithm):
     uses_graph_buffer = True
     supports_action_bias = True
     devices = ("cpu", "cuda")  # on cuda: the torch max-plus, dense tables built by torch
+    policy_cls = DDFGPolicy
 
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         a = cfg.algo
-        self.net = DDFGPolicy(cfg, spec)
+        self.net = self.policy_cls(cfg, spec)
         self.vheads = ValueHeads(a.hidden_dim, self.net.max_order)
         self.target = copy.deepcopy(self.net)
         self.target_v = copy.deepcopy(self.vheads)

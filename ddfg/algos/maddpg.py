@@ -144,10 +144,12 @@ class MADDPGSettings(AlgoConfig):
 
 @register("maddpg", settings=MADDPGSettings)
 class MADDPG(Algorithm):
+    policy_cls = MADDPGPolicy
+
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         a = cfg.algo
-        self.actor = MADDPGPolicy(cfg, spec)
+        self.actor = self.policy_cls(cfg, spec)
         self.critic = TeamCritic(spec.state_dim, spec.n_agents, spec.n_actions, a.hidden_dim)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critic = copy.deepcopy(self.critic)

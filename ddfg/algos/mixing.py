@@ -135,14 +135,16 @@ class Step:
 
 
 class MixingAlgorithm(Algorithm):
-    supports_action_bias = True
     """Per-agent Q + a mixer. Subclasses set ``make_mixer`` (learner-only modules, or None),
     ``mix`` (Q_tot at the executed actions) and ``loss``; one Adam over everything."""
+
+    supports_action_bias = True
+    policy_cls = AgentQPolicy
 
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         a = cfg.algo
-        self.net = AgentQPolicy(cfg, spec)
+        self.net = self.policy_cls(cfg, spec)
         self.mixer = self.make_mixer()
         self.target = copy.deepcopy(self.net)
         self.target_mixer = copy.deepcopy(self.mixer)

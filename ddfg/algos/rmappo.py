@@ -162,11 +162,12 @@ def ppo_losses(
 @register("rmappo", settings=RMAPPOSettings)
 class RMAPPO(Algorithm):
     uses_graph_buffer = True  # the latest episodes, on-policy
+    policy_cls = RMAPPOPolicy
 
     def __init__(self, cfg, spec):
         super().__init__(cfg, spec)
         a = cfg.algo
-        self.net = RMAPPOPolicy(cfg, spec)
+        self.net = self.policy_cls(cfg, spec)
         self.critic = Critic(spec.state_dim, a.critic_hidden)
         self.value_norm = RunningMoments()
         self.actor_opt = torch.optim.Adam(self.net.parameters(), lr=a.lr_actor, eps=a.adam_eps)

@@ -137,3 +137,53 @@ def test_two_actors_train_the_learner_and_everything_exits(tmp_path):
     assert proc_keys[0] == local_keys[0]  # the evaluation before any training
     assert set.union(*proc_keys) == set.union(*local_keys)
     assert proc_keys[-1] == local_keys[-1]
+
+
+@pytest.mark.timeout(300)
+def test_processes_mode_evaluates_every_every_env_steps(tmp_path):
+    """A processes-mode run of 8k env steps evaluates as configured: consecutive evaluation
+    lines of metrics.jsonl lie at most ``every + R * L`` env steps apart (E =
+    eval.every_env_steps, L = the episode limit, R = num_actors * envs_per_actor).
+
+    The bound: an evaluation line carries the learner's env steps when it was due, s_i;
+    the next one is due at ``(s_i // E + 1) * E <= s_i + E``. The learner's pass looks at
+    evaluation first and then takes one queued episode (at most L steps), so once the
+    previous (background) evaluation has finished, the next starts before the pass that
+    would take its count past ``due + L - 1``: a gap of at most E + L - 1. The rest of the
+    margin, one round of episodes (one from each of the R actor envs, R * L steps in all),
+    lets that evaluation still run meanwhile: it steps one batch env for at most L steps
+    (eval.episodes = 2), while the actors must each step theirs L times to deliver those
+    episodes. A learner that drains the queue in one pass (the regression this guards
+    against) starved the evaluation thread: a 2M run was evaluated every ~40k steps."""
+    port, mport = free_port(), free_port()
+    run_dir = tmp_path / "cadence"
+    every, limit, actors, envs = 1000, 20, 2, 2  # limit, envs: TINY's
+    p = ddfg(
+        [
+            "train",
+            "run.mode=processes",
+            *TINY,
+            f"run.dir={run_dir}",
+            "run.id=svc-cadence",
+            "run.total_env_steps=8000",
+            f"eval.every_env_steps={every}",
+            "eval.episodes=2",
+            f"run.num_actors={actors}",
+            f"transport.listen={endpoint(port)}",
+            f"metrics.port={mport}",
+        ],
+        tmp_path,
+        "train",
+    )
+    try:
+        assert p.wait(timeout=270) == 0, p.output()
+    finally:
+        p.kill()
+    assert f"env.max_steps={limit}" in TINY and f"run.envs_per_actor={envs}" in TINY
+    lines = read_jsonl(run_dir / "metrics.jsonl")
+    assert lines[-1]["env_steps"] >= 8000
+    evals = [r["env_steps"] for r in lines if "test_return_mean" in r and not r.get("final")]
+    gaps = [b - a for a, b in zip(evals, evals[1:])]
+    bound = every + actors * envs * limit
+    assert evals and evals[0] == 0, evals  # the evaluation before any training
+    assert len(evals) >= 8000 // bound and max(gaps) <= bound, (bound, evals)

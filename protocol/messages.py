@@ -23,7 +23,7 @@ import numpy as np
 
 from protocol.schema import ARRAY_NAMES, EPISODE_FIELDS, describe, python_type
 
-SCHEMA_VERSION = 3  # 2: Weights.late_start; 3: Weights.schedule_state replaces it
+SCHEMA_VERSION = 3  # 3: Weights.schedule_state, a generic map, for 2's one schedule field
 
 # dtype names allowed on the wire (data always little-endian)
 DTYPES = ("bool", "uint8", "int8", "int16", "int32", "int64", "float16", "float32", "float64")

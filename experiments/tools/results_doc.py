@@ -141,10 +141,13 @@ def render() -> str:
                 continue  # not (yet) committed: no row
             ours = [clip(run_curve(d), row.budget) for d in have]
             reached = min(c[-1][0] for c in ours if c)
+            partial = reached < 0.98 * row.budget  # a run still going: all at its step
+            clip_at = reached if partial else row.budget
+            ours = [clip(c, clip_at) for c in ours]
             paper_cell, paper_n, paper_first = "-", "-", "-"
             if row.paper:
                 try:
-                    paper = [clip(c, row.budget) for c in load_paper(*row.paper).values()]
+                    paper = [clip(c, clip_at) for c in load_paper(*row.paper).values()]
                 except ValueError:
                     paper = []
                 if paper:
@@ -158,7 +161,7 @@ def render() -> str:
             )
             lines.append(
                 f"| {row.what} | {row.rules} | {_stat([last_share_mean(c) for c in ours if c])} "
-                f"| {seeds} | {budget if reached >= 0.98 * row.budget else f'{reached // 1000}k'} "
+                f"| {seeds} | {f'{reached // 1000}k of {budget}' if partial else budget} "
                 f"| {_firsts(ours)} | {paper_cell} | {paper_n} "
                 f"| {paper_first} | `{row.command}` | {row.note} |"
             )

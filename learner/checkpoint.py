@@ -141,16 +141,15 @@ def load_latest(
     None when neither exists; ``CheckpointError`` naming both when neither loads."""
     path = Path(path)
     errors = []
-    for p in (path, previous_path(path)):
-        if not p.exists():
-            continue
+    found = [p for p in (path, previous_path(path)) if p.exists()]
+    for i, p in enumerate(found):
         try:
             return load(p), p
         except CheckpointError as e:
             errors.append(str(e))
-            if on_damage is not None:
-                then = f"; trying {previous_path(path).name}" if p == path else ""
-                on_damage("checkpoint_corrupt", f"{e}{then}")
+            # said once: here when another file is tried, else by the error below
+            if on_damage is not None and i + 1 < len(found):
+                on_damage("checkpoint_corrupt", f"{e}; trying {found[i + 1].name}")
     if errors:
         raise CheckpointError("no loadable checkpoint: " + "; ".join(errors))
     return None

@@ -285,6 +285,12 @@ def test_writing_latest_keeps_previous_and_a_damaged_latest_falls_back_to_it(tmp
     with pytest.raises(CheckpointError, match="no loadable checkpoint") as ei:
         checkpoint.load_latest(path)
     assert str(path) in str(ei.value) and str(prev) in str(ei.value)
+    # a damaged latest.pt with no previous.pt: nothing to fall back on, said once (the error)
+    prev.unlink()
+    damage.clear()
+    with pytest.raises(CheckpointError, match="no loadable checkpoint"):
+        checkpoint.load_latest(path, lambda what, detail: damage.append((what, detail)))
+    assert damage == []
 
 
 @pytest.fixture

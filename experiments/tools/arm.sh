@@ -15,6 +15,7 @@ name=$1; slot=$2; shift 2
 rev=$(git -C "$root" rev-parse --short HEAD)
 code=${CODE_DIR:-$root/../exp-$rev}
 [ -d "$code" ] || git -C "$root" worktree add --detach "$code" "$rev" >/dev/null
+code=$(cd "$code" && pwd)  # without ..: the check below compares paths
 mkdir -p "$root/runs"
 export PYTHONSAFEPATH=1
 PYTHONPATH=$code nohup "$root/.venv/bin/python" -c "from launch.cli import main; main()" train \

@@ -293,24 +293,6 @@ def test_writing_latest_keeps_previous_and_a_damaged_latest_falls_back_to_it(tmp
     assert damage == []
 
 
-@pytest.fixture
-def small_tmpfs(tmp_path):
-    """A 1 MiB tmpfs (root only); skipped where mounting is not permitted."""
-    mnt = tmp_path / "tmpfs"
-    mnt.mkdir()
-    r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
-        capture_output=True,
-        text=True,
-    )
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", str(mnt)], check=False)
-
-
 def test_a_full_disk_raises_enospc_and_keeps_the_checkpoint_before(small_tmpfs):
     import errno
 

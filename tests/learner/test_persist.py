@@ -158,25 +158,6 @@ def test_torn_and_corrupt_segments_are_counted_and_the_run_goes_on(tmp_path):
     back.close()
 
 
-@pytest.fixture
-def small_tmpfs(tmp_path, request):
-    """A small tmpfs (``request.param`` KiB; root only); skipped where mounting is not
-    permitted."""
-    mnt = tmp_path / "tmpfs"
-    mnt.mkdir()
-    r = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={request.param}k", "tmpfs", str(mnt)],
-        capture_output=True,
-        text=True,
-    )
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
-
-
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize(

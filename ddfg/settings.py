@@ -206,6 +206,17 @@ class LoggingConfig:
     """TensorBoard event files in <run.dir>/tensorboard: every scalar of metrics.jsonl
     under train/, eval/, graph/ and service/, by env steps, and the run's config as text;
     a resumed run appends to them without repeating a step."""
+    wandb: bool = False
+    """A Weights & Biases run (the wandb package): the config, every scalar by env steps,
+    at the end the learning curve and the final checkpoint as an artifact; a resumed run
+    resumes the same W&B run (its id is kept in <run.dir>/wandb/ddfg-run.json)."""
+    wandb_project: str = "ddfg"
+    """The W&B project."""
+    wandb_entity: str | None = None
+    """The W&B entity (user or team); null: the key's default."""
+    wandb_mode: Literal["auto", "online", "offline"] = "auto"
+    """auto: online where an API key is set (WANDB_API_KEY or a netrc entry), else
+    offline (files in <run.dir>/wandb; `wandb sync` uploads them later)."""
 
 
 @dataclass

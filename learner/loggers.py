@@ -1,4 +1,5 @@
-"""Where a run's metrics lines go besides ``metrics.jsonl``: TensorBoard event files.
+"""Where a run's metrics lines go besides ``metrics.jsonl``: TensorBoard event files and
+a Weights & Biases run.
 
 Every numeric value of a metrics line becomes a scalar at step ``env_steps`` under a
 grouped tag (``train/loss_q``, ``eval/test_return_mean``, ``graph/graph_entropy``,
@@ -9,12 +10,20 @@ values at its own step and leaves out the counters of when it was due, which its
 already have past that step; a resumed run (restarted from its checkpoint's env steps,
 maybe behind lines written before a kill) appends to the same directory only past each
 tag's last step there.
+
+W&B gets the same tags and values with ``env_steps`` as their x axis, the run's config,
+and at the end of a finished run the learning curve and the final checkpoint (an
+artifact). The W&B run's id and each tag's last step are kept in
+``<run.dir>/wandb/ddfg-run.json``: a resumed run resumes the same W&B run and, as for
+TensorBoard, logs only past each tag's last step.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import numbers
+import os
 from pathlib import Path
 
 log = logging.getLogger("ddfg.learner")
@@ -79,8 +88,97 @@ class TensorBoardLog:
                 self.writer.add_scalar(t, v, int(step))
                 self.last[t] = int(step)
 
-    def close(self) -> None:
+    def close(self, curve: Path | None = None, checkpoint: Path | None = None) -> None:
         self.writer.close()
+
+
+def wandb_has_key() -> bool:
+    """Whether W&B would find an API key here (the environment or a netrc entry)."""
+    if os.environ.get("WANDB_API_KEY"):
+        return True
+    try:  # wandb's own netrc lookup, for the host it is set to
+        import wandb
+        from wandb.sdk.lib.wbauth.wbnetrc import read_netrc_auth
+
+        return bool(read_netrc_auth(host=wandb.Settings().base_url))
+    except Exception:
+        return False
+
+
+def wandb_mode(setting: str) -> str:
+    """``logging.wandb_mode``: auto is online where a key is set, else offline."""
+    if setting == "auto":
+        return "online" if wandb_has_key() else "offline"
+    return setting
+
+
+def new_run_id() -> str:
+    """A fresh W&B run id (8 lowercase letters and digits, as wandb makes them)."""
+    import secrets
+    import string
+
+    return "".join(secrets.choice(string.ascii_lowercase + string.digits) for _ in range(8))
+
+
+class WandbLog:
+    """One W&B run for one ddfg run: ``write`` a metrics line; ``close`` logs the learning
+    curve and the checkpoint of a finished run, then finishes the W&B run."""
+
+    STATE = "ddfg-run.json"
+
+    def __init__(self, cfg, run_dir: str | Path, config: dict):
+        import wandb
+
+        self.run_dir = Path(run_dir)
+        self.state_path = self.run_dir / "wandb" / self.STATE
+        self.state_path.parent.mkdir(parents=True, exist_ok=True)
+        state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
+        self.last: dict[str, int] = {k: int(v) for k, v in state.get("last", {}).items()}
+        lg = cfg.logging
+        self.run = wandb.init(
+            project=lg.wandb_project,
+            entity=lg.wandb_entity,
+            mode=wandb_mode(lg.wandb_mode),
+            dir=str(self.run_dir),
+            id=state.get("id") or new_run_id(),
+            resume="allow",
+            name=cfg.run.id,
+            config=config,
+            settings=wandb.Settings(console="off", quiet=True, x_disable_stats=True),
+        )
+        self.run.define_metric("env_steps")
+        self.run.define_metric("*", step_metric="env_steps")
+        self.id = self.run.id
+        self._save()
+
+    def _save(self) -> None:
+        tmp = self.state_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"id": self.id, "last": self.last}))
+        os.replace(tmp, self.state_path)
+
+    def write(self, record: dict) -> None:
+        step = record.get("env_steps")
+        if not isinstance(step, numbers.Integral):
+            return
+        new = {t: v for t, v in scalars(record).items() if step > self.last.get(t, -1)}
+        if not new:
+            return
+        self.run.log({**new, "env_steps": int(step)})
+        self.last.update(dict.fromkeys(new, int(step)))
+        self._save()
+
+    def close(self, curve: Path | None = None, checkpoint: Path | None = None) -> None:
+        import wandb
+
+        try:
+            if curve is not None and curve.exists():
+                self.run.log({"eval/learning_curve": wandb.Image(str(curve))})
+            if checkpoint is not None and checkpoint.exists():
+                art = wandb.Artifact(f"{self.id}-model", type="model")
+                art.add_file(str(checkpoint), name="latest.pt")
+                self.run.log_artifact(art)
+        finally:
+            self.run.finish()
 
 
 def open_loggers(cfg, run_dir: str | Path) -> list:
@@ -94,4 +192,13 @@ def open_loggers(cfg, run_dir: str | Path) -> list:
             out.append(TensorBoardLog(run_dir, C.dump(cfg)))
         except Exception as e:  # e.g. the tensorboard package missing
             log.warning("logging.tensorboard: no TensorBoard events for this run (%s)", e)
+    if cfg.logging.wandb:
+        try:
+            from ddfg import config as C
+
+            out.append(WandbLog(cfg, run_dir, C.stored_dict(cfg)))
+        except ImportError as e:
+            log.warning("logging.wandb: no W&B run (%s; pip install 'ddfg[wandb]')", e)
+        except Exception as e:  # e.g. online with no way to its server
+            log.warning("logging.wandb: no W&B run for this run (%s)", e)
     return out

@@ -246,14 +246,20 @@ class LearnerLoop:
             self.record({"final": True})
         finally:
             self.log.close()
-            for logger in self.loggers:
-                logger.close()
+            curve = self.run_dir / "learning_curve.png"
             try:
                 from ddfg.analysis.plot import plot_runs
 
-                plot_runs([self.run_dir], self.run_dir / "learning_curve.png")
+                plot_runs([self.run_dir], curve)
             except Exception as e:  # a plot must never lose a finished run
                 print(f"warning: could not plot the learning curve: {e}")
+            # a finished run's curve and checkpoint go to the loggers that keep them (W&B)
+            finished = self.done()
+            for logger in self.loggers:
+                try:
+                    logger.close(curve if finished else None, self.ckpt_path if finished else None)
+                except Exception as e:  # a logger must never lose a finished run either
+                    print(f"warning: a logger did not close cleanly: {e}")
 
     def _encode_weights(self) -> bytes:
         lr = self.learner

@@ -107,6 +107,11 @@ def close_after_failure(loop) -> None:
         loop.log.close()
     except OSError:
         pass  # its last line did not fit either
+    for logger in loop.loggers:
+        try:
+            logger.close()
+        except Exception:
+            pass  # nothing more is written after a failed write
 
 
 def is_write_failure(e: BaseException) -> bool:

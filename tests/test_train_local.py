@@ -30,9 +30,10 @@ def ddfg(*args, check=True) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path):
+def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path, monkeypatch):
     run = tmp_path / "run"
-    ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=5000")
+    offline_wandb(tmp_path, monkeypatch)
+    ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=5000", *WANDB)
     for name in ("config.yaml", "metrics.jsonl", "checkpoints/latest.pt", "learning_curve.png"):
         assert (run / name).exists(), name
     lines = read_jsonl(run / "metrics.jsonl")
@@ -58,6 +59,9 @@ def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path):
     # TensorBoard: every scalar of metrics.jsonl, read back with tensorboard's own reader,
     # under its grouped tag at its env step (the first value of a step), none twice
     assert_tensorboard_holds_the_metrics(run, more)
+    # W&B (offline): the same scalars by env steps and the config, the resumed run the same
+    # W&B run, the finished run's curve and checkpoint
+    assert_wandb_holds_the_metrics(run, more)
 
     # resuming with a setting that changes the run is refused and named
     p = ddfg("train", "--resume", f"run.dir={run}", "algo.lr_q=0.5", check=False)
@@ -165,20 +169,71 @@ def test_local_run_refuses_a_taken_metrics_port_before_making_the_run(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
-def assert_tensorboard_holds_the_metrics(run: Path, lines: list[dict]) -> None:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+WANDB = ["logging.wandb=true", "logging.wandb_mode=offline"]
 
+
+def offline_wandb(tmp_path: Path, monkeypatch) -> None:
+    """wandb's own folders (cache, staged artifacts, settings) under the test's tmp_path;
+    offline whatever the settings say, and no key."""
+    for var in ("WANDB_CACHE_DIR", "WANDB_DATA_DIR", "WANDB_CONFIG_DIR", "WANDB_ARTIFACT_DIR"):
+        monkeypatch.setenv(var, str(tmp_path / "wandb-home" / var.lower()))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+
+
+def expected_scalars(lines: list[dict]) -> dict[str, dict[int, float]]:
+    """Per tag, the lines' values by env step, each step once and never going back: a
+    background evaluation's line comes after a later round's and carries the counters of
+    when it was due, which that tag already has."""
     from learner.loggers import scalars
 
-    # per tag, the lines' values in order, each step once and never going back: a
-    # background evaluation's line comes after a later round's and carries the counters of
-    # when it was due, which that tag already has
     want: dict[str, dict[int, float]] = {}
     for rec in lines:
         for t, v in scalars(rec).items():
             seen = want.setdefault(t, {})
             if rec["env_steps"] > max(seen, default=-1):
                 seen[rec["env_steps"]] = v
+    return want
+
+
+def assert_wandb_holds_the_metrics(run: Path, lines: list[dict]) -> None:
+    import json
+
+    from tests.learner import wandb_file as wf
+
+    state = json.loads((run / "wandb" / "ddfg-run.json").read_text())
+    files = sorted((run / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(files) == 2, files  # the first start and the resume
+    assert all(f.name == f"run-{state['id']}.wandb" for f in files), files  # one W&B run
+    got: dict[str, dict[int, float]] = {}
+    for f in files:
+        for row in wf.history(f):
+            for k, v in row.items():
+                scalar = not k.startswith("eval/learning_curve/")  # the image's fields
+                if scalar and k.startswith(("train/", "eval/", "graph/", "service/")):
+                    steps = got.setdefault(k, {})
+                    assert row["env_steps"] not in steps, (k, "repeated step", row["env_steps"])
+                    steps[row["env_steps"]] = v
+    want = expected_scalars(lines)
+    assert set(got) == set(want), set(got) ^ set(want)
+    for t in want:
+        assert got[t] == pytest.approx(want[t], rel=1e-9), t
+    cfg = wf.config(files[0])
+    assert cfg["run"]["dir"] == str(run) and cfg["algo"]["name"] == "ddfg", cfg.keys()
+    assert cfg["transport"]["password"] is None  # what config.yaml keeps, never a secret
+    # the finished (resumed) run: the learning curve and the checkpoint as a model artifact
+    last = wf.records(files[-1])
+    arts = [r.artifact for r in last if r.WhichOneof("record_type") == "artifact"]
+    assert [(a.type, [m.path for m in a.manifest.contents]) for a in arts] == [
+        ("model", ["latest.pt"])
+    ]
+    assert any("eval/learning_curve/path" in row for row in wf.history(files[-1]))
+
+
+def assert_tensorboard_holds_the_metrics(run: Path, lines: list[dict]) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    want = expected_scalars(lines)
     evals = {r["env_steps"]: r["test_return_mean"] for r in lines if "test_return_mean" in r}
     assert want["eval/test_return_mean"] == evals  # every evaluation is there
     acc = EventAccumulator(str(run / "tensorboard"), size_guidance={"scalars": 0})

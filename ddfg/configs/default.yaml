@@ -67,6 +67,10 @@ metrics:
   port: 9100
 logging:
   tensorboard: true         # event files in <run.dir>/tensorboard (tensorboard --logdir runs)
+  wandb: false              # a Weights & Biases run (offline unless an API key is set)
+  wandb_project: ddfg
+  wandb_entity: null
+  wandb_mode: auto          # auto | online | offline
 checkpoint:
   every_s: 300
   keep_q_buffer: false

@@ -207,6 +207,14 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from launch.models import export
+
+    out = export(args.checkpoint, args.out, episodes=args.episodes, command=args.command)
+    print(f"model {out}\ncard  {out.with_suffix('.md')}")
+    return 0
+
+
 def cmd_render(args) -> int:
     from ddfg.analysis.render import draw, record_episode
     from ddfg.envs.registry import make_batch_env
@@ -343,6 +351,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=int, default=None)
     e.add_argument("overrides", nargs="*", metavar="key=value")
     e.set_defaults(func=cmd_eval)
+    ex = sub.add_parser("export", help="a checkpoint as a model with its model card")
+    ex.add_argument("--checkpoint", required=True)
+    ex.add_argument("--out", required=True, help="models/NAME.pt (the card: models/NAME.md)")
+    ex.add_argument("--episodes", type=int, default=100, help="greedy episodes per rule")
+    ex.add_argument("--command", default=None, help="what trained it (default: from its config)")
+    ex.set_defaults(func=cmd_export)
     rd = sub.add_parser("render", help="one greedy HO-PP episode with its factor graphs")
     rd.add_argument("--checkpoint", required=True)
     rd.add_argument("--out", required=True, help="FILE.gif (pillow) or FILE.mp4 (ffmpeg)")

@@ -1,0 +1,79 @@
+"""Shipped models (``models/``): each loads from a fresh clone, its greedy return over 20
+episodes lands in its card's interval, it renders; ``ddfg export`` makes such a card."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from ddfg import config as C
+from launch.local import train_local
+from launch.models import RULES, card, evaluate, export
+from learner import checkpoint as ckpt
+from tests.algos.helpers import LOCAL_HOPP
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+CARDS = sorted(p for p in MODELS.glob("*.md") if p.name != "README.md")
+
+
+def test_the_shipped_models_are_the_ones_the_readme_promises():
+    algos = {card(p)["algo"] for p in CARDS}
+    assert {"dcg"} <= algos, algos  # the best baseline (the default DDFG: its 2M run is on)
+    for p in CARDS:
+        c = card(p)
+        assert c["penalty"] == -1.0 and c["env"] == "hopp", p
+        assert f"models/{c['file']}" in (MODELS / "README.md").read_text(), p
+
+
+@pytest.mark.parametrize("path", CARDS, ids=[p.stem for p in CARDS])
+def test_each_shipped_model_evaluates_inside_its_card(path):
+    c = card(path)
+    model = path.with_name(c["file"])
+    data = model.read_bytes()
+    assert len(data) < 5e6, f"{model}: {len(data)} bytes"
+    assert hashlib.sha256(data).hexdigest() == c["sha256"], (
+        f"{model} is not the file its card describes"
+    )
+    state = ckpt.load(model)  # its own digest checks out too
+    assert "q_replay" not in state["learner"]
+    assert state["learner"]["counters"]["env_steps"] == c["env_steps"]
+    for rule in RULES:
+        got = evaluate(model, 20, rule)["test_return_mean"]
+        lo, hi = c["evaluation"][rule]["check_20"]
+        assert lo <= got <= hi, (rule, got, (lo, hi))
+
+
+def test_a_shipped_model_renders(tmp_path):
+    model = MODELS / card(CARDS[0])["file"]
+    out = tmp_path / "ep.gif"
+    cmd = [sys.executable, "-m", "launch.cli", "render", "--checkpoint", str(model)]
+    p = subprocess.run(
+        [*cmd, "--out", str(out), "--frames", "3"], capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert Image.open(out).n_frames == 3
+
+
+def test_export_writes_a_card_its_model_meets(tmp_path):
+    run = tmp_path / "run"
+    extra = [f"run.dir={run}", "run.total_env_steps=300", "algo.n_factors=2"]
+    train_local(C.load_config(None, [*LOCAL_HOPP, *extra]))
+    out = export(run / "checkpoints" / "latest.pt", tmp_path / "models" / "tiny.pt", episodes=8)
+    c = card(out.with_suffix(".md"))
+    assert c["model"] == "tiny" and c["rules"] == "stated" and c["env_steps"] >= 300
+    # the command that trained it: the keys where its config is not the default
+    assert c["command"].startswith("ddfg train ")
+    assert "algo.n_factors=2" in c["command"].split() and "run.dir" not in c["command"]
+    for rule in RULES:
+        e = c["evaluation"][rule]
+        again = evaluate(out, 8, rule)
+        assert e["mean"] == pytest.approx(again["test_return_mean"], abs=0.005)
+        assert e["ci95"][0] <= e["mean"] <= e["ci95"][1]
+        assert e["check_20"][0] <= e["ci95"][0] and e["ci95"][1] <= e["check_20"][1]
+    with pytest.raises(ValueError, match="never overwritten"):
+        export(run / "checkpoints" / "latest.pt", out, episodes=8)

@@ -66,12 +66,24 @@ def _check_learner_ports(cfg: C.Config) -> None:
 
 def cmd_train(args) -> int:
     cfg = _run_config(args, check=_check_learner_ports)
+    code = None
     try:
-        return _train(cfg, args)
+        code = _train(cfg, args)
+        return code
     finally:
+        from launch.processes import initial_env_steps
         from launch.progress import run_summary
 
         print(run_summary(cfg.run.dir), file=sys.stderr, flush=True)
+        done = initial_env_steps(cfg)
+        if code != 0 and done < cfg.run.total_env_steps:  # a failure must not read as a finish
+            print(
+                f"ddfg: the run stopped at {done:,} of {cfg.run.total_env_steps:,} env steps"
+                + (f" (exit code {code})" if code is not None else "")
+                + f"; continue it with: ddfg train --resume run.dir={cfg.run.dir}",
+                file=sys.stderr,
+                flush=True,
+            )
 
 
 def _train(cfg: C.Config, args) -> int:

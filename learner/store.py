@@ -230,7 +230,8 @@ class ReplayStore:
         payload[: len(head)] = head
         mv, off = memoryview(payload), len(head)
         for a in arrays:
-            mv[off : off + a.nbytes] = memoryview(np.ascontiguousarray(a)).cast("B")
+            if a.nbytes:  # (a zero-size array, e.g. no factors, has no bytes to cast)
+                mv[off : off + a.nbytes] = memoryview(np.ascontiguousarray(a)).cast("B")
             off += a.nbytes
         try:
             self.queue.put((int(rp.ids[slot]), payload), timeout=self.block_s)

@@ -79,6 +79,24 @@ def test_round_trip_in_order_with_ids_and_moments(tmp_path):
     assert back.id_range() == (0, 10)
 
 
+def test_episodes_without_a_graph_round_trip(tmp_path):
+    """The mixer baselines (VDN, QMIX, OW-QMIX, ...) sample no factors: their adjacency is
+    a zero-size array, which the store writes and reloads as such (ow_qmix's learner once
+    died on its first episode here)."""
+    env, ep_spec = specs(n_factors=0)
+    rp = EpisodeReplay(12, env, 0, reward_normalisation="scale")
+    store = ReplayStore(tmp_path, rp, segment_episodes=4)
+    store.load()
+    store.attach()
+    for ep in episodes(ep_spec, 6):
+        rp.insert(ep)
+    store.close()
+    assert store.error is None and store.written == 6
+    back = EpisodeReplay(12, env, 0, reward_normalisation="scale")
+    assert ReplayStore(tmp_path, back, segment_episodes=4).load() == 6
+    assert_same_replay(rp, back)
+
+
 def test_the_ring_on_disk_keeps_the_newest_capacity_episodes(tmp_path):
     rp, store = filled(tmp_path, 50, capacity=12, segment_episodes=4)
     segs = sorted(p.name for p in tmp_path.glob("seg-*.rpl"))

@@ -156,6 +156,8 @@ def _ctrl_c(tmp_path, name: str, when) -> None:
     finally:
         p.kill()
     assert code == 130, p.output()
+    # a run stopped early says so, and how to go on (never reads as a finished one)
+    assert "the run stopped at" in p.output() and "ddfg train --resume" in p.output()
     state = ckpt.load(run_dir / "checkpoints" / "latest.pt")
     assert state["format"] and state["learner"]["counters"]["env_steps"] >= 0
     assert wait_until(lambda: not any(alive(q) for q in pids), 10), [q for q in pids if alive(q)]

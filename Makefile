@@ -39,3 +39,10 @@ clean:
 .PHONY: compose-test
 compose-test:
 	timeout -k 30 870 bash deploy/compose-test.sh
+
+# make cluster-test: a Ray head (the learner) and two Ray workers (the actors) as containers
+# on a network of their own; loses a worker, then the learner; bounded (< 15 min), through
+# the same offline image path; see docs/deploy.md.
+.PHONY: cluster-test
+cluster-test:
+	timeout -k 30 870 bash deploy/cluster/cluster-test.sh

@@ -310,6 +310,17 @@ def validate(cfg: Config) -> None:
     check(r.total_env_steps >= 1, "run.total_env_steps", "must be >= 1")
     check(r.torch_threads >= 1, "run.torch_threads", "must be >= 1")
     check(r.learner_restarts >= 0, "run.learner_restarts", "must be >= 0")
+    for name, amount in r.actor_resources.items():
+        check(
+            isinstance(name, str)
+            and name not in ("CPU", "GPU", "memory", "object_store_memory")
+            and isinstance(amount, (int, float))
+            and not isinstance(amount, bool)
+            and amount > 0,
+            "run.actor_resources",
+            f"must map custom resource names to amounts > 0 (CPU comes with each actor), "
+            f"got {name!r}: {amount!r}",
+        )
     check(cfg.replay.warmup_episodes >= 0, "replay.warmup_episodes", "must be >= 0")
     cfg.env.validate()
     cfg.algo.validate()
@@ -377,6 +388,7 @@ RESUMABLE_KEYS = {
     "run.torch_threads",
     "run.stagger_episodes",
     "run.learner_restarts",
+    "run.actor_resources",
     "checkpoint.every_s",
     "eval.every_env_steps",
     "eval.episodes",

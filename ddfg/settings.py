@@ -36,6 +36,10 @@ class RunConfig:
     stagger_episodes: bool = True
     """Cut each actor env's first episode at a different length (a bootstrapped time-limit
     truncation), so episodes end spread over time instead of envs_per_actor at once."""
+    actor_resources: dict[str, float] = field(default_factory=dict)
+    """ray mode: Ray custom resources each actor asks for besides its CPU, e.g.
+    ``{ddfg_actor_node: 1}``: actors are placed only on nodes started with that resource
+    (`ray start --resources`; deploy/cluster/). Empty (default): any node with a CPU."""
 
 
 class Settings:

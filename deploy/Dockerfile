@@ -6,7 +6,8 @@
 # - DEPS=index (the default, what `docker compose up` builds anywhere with Docker and
 #   internet): the public python:3.11-slim-bookworm base, torch from PyTorch's own CPU wheel
 #   index (never a CUDA build), everything else from PyPI, pinned as in pyproject.toml (the
-#   list is read from pyproject.toml while building, so the two cannot drift apart).
+#   list, with the extras in EXTRAS (default ray), is read from pyproject.toml while
+#   building, so the two cannot drift apart).
 # - DEPS=wheelhouse (offline, what deploy/build-images.sh and `make compose-test` build):
 #   nothing is downloaded; the dependencies come from a local wheelhouse (deploy/wheelhouse,
 #   made by build-images.sh) through `pip install --no-index --find-links`, on a Debian
@@ -29,12 +30,15 @@ ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 # deploy/no-wheelhouse: a committed, empty stand-in, so that the COPY below works on every
 # builder (the legacy one builds all stages) when no wheelhouse is in the context
 ARG WHEELHOUSE=deploy/no-wheelhouse
+# pyproject extras installed beside the dependencies (ray: run.mode=ray, deploy/cluster/);
+# on the wheelhouse path, build-images.sh puts them in the wheelhouse's requirements.txt
+ARG EXTRAS=ray
 COPY pyproject.toml /src/pyproject.toml
 COPY ${WHEELHOUSE}/ /wheelhouse/
 RUN set -e; python3 -m venv /opt/venv; pip=/opt/venv/bin/pip; \
     case "$DEPS" in \
     index) \
-      /opt/venv/bin/python -c "import tomllib; d = tomllib.load(open('/src/pyproject.toml', 'rb'))['project']['dependencies']; print('\n'.join(d + ['setuptools>=64']))" >/tmp/requirements.txt; \
+      /opt/venv/bin/python -c "import sys, tomllib; p = tomllib.load(open('/src/pyproject.toml', 'rb'))['project']; d = p['dependencies'] + [r for e in sys.argv[1:] for r in p['optional-dependencies'][e]]; print('\n'.join(d + ['setuptools>=64']))" $EXTRAS >/tmp/requirements.txt; \
       torch=$(grep '^torch==' /tmp/requirements.txt); \
       $pip install --no-cache-dir --disable-pip-version-check -q --index-url "$TORCH_INDEX" "$torch"; \
       $pip install --no-cache-dir --disable-pip-version-check -q -r /tmp/requirements.txt ;; \
@@ -46,6 +50,7 @@ RUN set -e; python3 -m venv /opt/venv; pip=/opt/venv/bin/pip; \
     *) echo "DEPS must be index or wheelhouse, got '$DEPS'" >&2; exit 1 ;; \
     esac; \
     /opt/venv/bin/python -c "import torch; assert '+cpu' in torch.__version__ or not torch.version.cuda, torch.__version__"; \
+    case " $EXTRAS " in *" ray "*) /opt/venv/bin/python -c "import ray" ;; esac; \
     if /opt/venv/bin/pip list 2>/dev/null | grep -qiE '^(nvidia|triton)'; then \
       echo "refusing: CUDA packages were installed" >&2; exit 1; fi
 

@@ -2,7 +2,8 @@
 # The offline path: build the images docker-compose.yml runs (with deploy/compose-offline.yml),
 # with no image registry and no CUDA download:
 #   1. the stand-in Debian bookworm base (deploy/build-base.sh) when it is missing;
-#   2. deploy/wheelhouse/: the project's dependencies (from pyproject.toml) as cp311 wheels,
+#   2. deploy/wheelhouse/: the project's dependencies (from pyproject.toml, with the extras in
+#      $EXTRAS, default ray: the cluster stack runs run.mode=ray) as cp311 wheels,
 #      torch==2.13.0 resolving to the CPU build on this machine's disk; refused if any
 #      CUDA wheel (nvidia-*) was resolved;
 #   3. ddfg:latest from deploy/Dockerfile with DEPS=wheelhouse, `--network none` and a context
@@ -11,7 +12,8 @@
 #
 #   deploy/build-images.sh [--no-prometheus]
 #   deploy/build-images.sh --print-context   # the paths step 3 sends, one a line; builds nothing
-# Env: DDFG_IMAGE, PROMETHEUS_IMAGE, BASE_IMAGE, PY (the python whose pip downloads), DOCKER.
+# Env: DDFG_IMAGE, PROMETHEUS_IMAGE, BASE_IMAGE, PY (the python whose pip downloads), DOCKER,
+# EXTRAS (pyproject extras the image carries; default ray).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,6 +23,8 @@ export BASE_IMAGE=${BASE_IMAGE:-ddfg-base:bookworm}
 DOCKER=${DOCKER:-docker}
 WHEELHOUSE=deploy/wheelhouse
 PY=${PY:-python3}
+# pyproject extras installed into the image too: ray for run.mode=ray (deploy/cluster/)
+EXTRAS=${EXTRAS:-ray}
 PROMETHEUS=1
 [[ "${1:-}" == "--no-prometheus" ]] && PROMETHEUS=0
 
@@ -43,10 +47,13 @@ deploy/build-base.sh
 # 2. wheelhouse
 t0=$(date +%s)
 mkdir -p "$WHEELHOUSE"
-req=$("$PY" - <<'EOF'
-import tomllib
+req=$("$PY" - "$EXTRAS" <<'EOF'
+import sys, tomllib
 with open("pyproject.toml", "rb") as f:
-    deps = tomllib.load(f)["project"]["dependencies"]
+    project = tomllib.load(f)["project"]
+deps = project["dependencies"]
+for extra in sys.argv[1].split():  # the extras the image carries (ray: run.mode=ray)
+    deps += project["optional-dependencies"][extra]
 # setuptools: the image installs the project editable without build isolation
 print("\n".join(deps + ["setuptools>=64"]))
 EOF

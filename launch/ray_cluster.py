@@ -2,15 +2,16 @@
 
 Design
 ------
-- **Actors are Ray actors** (``DDFGActor``, one CPU each, ``max_restarts=-1``,
-  ``max_task_retries=-1``). Their ``run`` method is ``actors.service.run_actor`` with
-  ``incarnation=None``, so every (re)start derives a new incarnation from the clock and its
-  pid. A worker process that dies (SIGKILL, segfault, OOM, a lost node) is restarted by Ray,
-  which re-runs ``run`` on the new process; the actor's liveliness token comes back, and so
-  does the learner's ``ddfg_actors_alive``. ``run`` raising (no weights before
+- **Actors are Ray actors** (``DDFGActor``, one CPU each, plus the custom resources of
+  ``run.actor_resources`` where set, ``max_restarts=-1``, ``max_task_retries=-1``). Their
+  ``run`` method is ``actors.service.run_actor`` with ``incarnation=None``, so every
+  (re)start derives a new incarnation from the clock and its pid. A worker process that dies
+  (SIGKILL, segfault, OOM, a lost node) is restarted by Ray, which re-runs ``run`` on the
+  new process; the actor's liveliness token comes back, and so does the learner's
+  ``ddfg_actors_alive``. ``run`` raising (no weights before
   ``transport.connect_deadline_s``, say) is retried by the driver with exponential backoff,
-  as ``run.mode=processes`` does; ``run`` returning means the learner told it to stop.
-  The actors are owned by the driver (not detached): if the driver dies, Ray ends them.
+  as ``run.mode=processes`` does; ``run`` returning means the learner told it to stop. The
+  actors are owned by the driver (not detached): if the driver dies, Ray ends them.
 - **The learner runs in the driver process** (the ``ddfg train`` process), not in a Ray
   actor: the run directory (``config.yaml``, ``metrics.jsonl``, checkpoints, the curve) is
   prepared by the CLI on this machine, so the learner writing there keeps a run's files on
@@ -56,6 +57,12 @@ Install the project (same Python, same package versions) on every node, then::
     # on the head node (or any node of the cluster), where the run directory is to be
     ddfg train run.mode=ray --ray-address auto transport.listen=tcp/0.0.0.0:7447 \
         run.num_actors=32
+
+To keep the actors off some nodes (the learner's, say), start the nodes meant for them
+with a custom resource and ask for it: ``ray start --address=HEAD:6379 --resources
+'{"ddfg_actor_node": 64}'`` there and ``run.actor_resources='{ddfg_actor_node: 1}'`` here
+(``deploy/cluster/`` does this with a head and two worker containers). An actor whose node
+is lost is restarted by Ray on another node that offers the resource.
 
 The learner listens on port 7447 of the driver's node, which the other nodes must reach
 (firewall); ``metrics.port`` is served there too. ``transport.connect=tcp/HOST:7447``
@@ -187,6 +194,8 @@ def init_ray(cfg: C.Config, address: str | None) -> None:
         # (Ray's default renices workers to 15, below everything else on the machine)
         ray.init(
             num_cpus=max(1, cfg.run.num_actors * ACTOR_NUM_CPUS),
+            # run.actor_resources: this one node offers what every actor asks for
+            resources={k: v * cfg.run.num_actors for k, v in cfg.run.actor_resources.items()},
             include_dashboard=False,
             object_store_memory=LOCAL_OBJECT_STORE_BYTES,
             log_to_driver=True,
@@ -265,6 +274,8 @@ class RayActors:
         # a name per run and actor (`ray list actors`; two drivers of one run.id collide)
         name = f"ddfg-{self.cfg.run.id}-actor-{i}" + (f"-{generation}" if generation else "")
         opts: dict = {"name": name}
+        if self.cfg.run.actor_resources:  # e.g. {ddfg_actor_node: 1}: only such nodes
+            opts["resources"] = dict(self.cfg.run.actor_resources)
         if self.pin_node is not None:
             from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -285,15 +296,20 @@ class RayActors:
         self.handles[i] = cls.options(**self._options(i, gen)).remote(self.cfg_dict, i)
 
     def start(self) -> None:
-        need = self.cfg.run.num_actors * ACTOR_NUM_CPUS
-        have = self.ray.cluster_resources().get("CPU", 0)
-        if have < need:
-            log.warning(
-                "the Ray cluster has %g CPUs and %d actors need %d: some will wait for a CPU",
-                have,
-                self.cfg.run.num_actors,
-                need,
-            )
+        n = self.cfg.run.num_actors
+        offered = self.ray.cluster_resources()
+        for name, each in {"CPU": ACTOR_NUM_CPUS, **self.cfg.run.actor_resources}.items():
+            have = offered.get(name, 0)
+            if have < n * each:
+                log.warning(
+                    "the Ray cluster offers %g %s and %d actors need %g: some will wait "
+                    "for a node that offers it%s",
+                    have,
+                    name,
+                    n,
+                    n * each,
+                    "" if name == "CPU" else " (run.actor_resources; ray start --resources)",
+                )
         for i in range(self.cfg.run.num_actors):
             try:
                 self._new_actor(i)
@@ -428,6 +444,13 @@ def train_ray(cfg: C.Config, *, resume: bool, address: str | None = None) -> int
         endpoint = actor_endpoint(cfg, node_ip)
         pin = ray.get_runtime_context().get_node_id() if _is_loopback(endpoint) else None
         n_nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
+        if pin is not None and cfg.run.actor_resources:
+            log.warning(
+                "the learner listens on %s (loopback), so the actors are pinned to this "
+                "node: it must offer run.actor_resources=%s too",
+                cfg.transport.listen,
+                cfg.run.actor_resources,
+            )
         if pin is not None and n_nodes > 1:
             log.warning(
                 "the learner listens on %s (loopback): all %d actors run on this "

@@ -77,18 +77,25 @@ def test_the_default_base_is_public_python_matching_the_cpu_torch():
 
 
 def test_the_default_path_installs_what_pyproject_pins():
-    """The Dockerfile's own requirement list (its python snippet, run here on pyproject.toml)
-    is pyproject's dependencies, torch pinned with ==, and torch goes to the CPU index."""
+    """The Dockerfile's own requirement list (its python snippet, run here on pyproject.toml
+    with the EXTRAS build argument's default) is pyproject's dependencies and those of the
+    extras (ray: the cluster stack), torch pinned with ==, and torch goes to the CPU index."""
     text = DOCKERFILE.read_text()
-    run = next(rest for word, rest in _instructions(text) if word == "RUN" and "DEPS" in rest)
-    snippet = re.search(r'python -c "(.+?)" >/tmp/requirements.txt', run, re.S).group(1)
+    instrs = _instructions(text)
+    run = next(rest for word, rest in instrs if word == "RUN" and "DEPS" in rest)
+    snippet = re.search(r'python -c "(.+?)" \$EXTRAS >/tmp/requirements.txt', run, re.S).group(1)
     code = snippet.replace("/src/pyproject.toml", str(ROOT / "pyproject.toml"))
+    extras = _arg_defaults(instrs)["EXTRAS"].split()
+    assert "ray" in extras, extras
     printed = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        [sys.executable, "-c", code, *extras], capture_output=True, text=True, check=True
     ).stdout.split()
-    deps = _pyproject()["project"]["dependencies"]
+    project = _pyproject()["project"]
+    deps = project["dependencies"] + [
+        r for e in extras for r in project["optional-dependencies"][e]
+    ]
     assert printed == [d.replace(" ", "") for d in deps] + ["setuptools>=64"]
-    torch = [d for d in deps if d.startswith("torch")]
+    torch = [d for d in project["dependencies"] if d.startswith("torch")]
     assert len(torch) == 1 and re.fullmatch(r"torch==\d+\.\d+\.\d+", torch[0]), torch
     assert "grep '^torch==' /tmp/requirements.txt" in run
     assert '--index-url "$TORCH_INDEX" "$torch"' in run

@@ -12,6 +12,7 @@ run:
   progress: true             # the launcher's progress line on stderr (plain lines off a tty)
   learner_restarts: 3        # processes mode: restarts of a learner killed by a signal
   stagger_episodes: true     # cut each env's first episode at a different length: a steady stream
+  actor_resources: {}        # ray mode: custom resources each actor needs, e.g. {ddfg_actor_node: 1}
 env:
   # the settings every env reads; each env's own are in envs/<env.name>.yaml
   name: hopp

@@ -39,7 +39,7 @@ class RunConfig:
     actor_resources: dict[str, float] = field(default_factory=dict)
     """ray mode: Ray custom resources each actor asks for besides its CPU, e.g.
     ``{ddfg_actor_node: 1}``: actors are placed only on nodes started with that resource
-    (`ray start --resources`; deploy/cluster/). Empty (default): any node with a CPU."""
+    (``ray start --resources``; deploy/cluster/). Empty (default): any node with a CPU."""
 
 
 class Settings:

@@ -232,7 +232,7 @@ def test_cluster_test_is_bounded_offline_and_tears_down():
     assert "up -d --no-build" in test
     assert re.search(r"down -v\b", test) and "trap teardown EXIT" in test
     assert 'docker kill "$W1"' in test  # a node lost, not stopped
-    assert 'kill -9 "$pid"' in test  # the learner's process, SIGKILL
+    assert 'bash -c \'kill -9 "$1"\' _ "$pid"' in test  # the learner's process, SIGKILL
     assert re.search(r"^REPLACE_S=\$\{CLUSTER_TEST_REPLACE_S:-60\}", test, re.M)
 
 

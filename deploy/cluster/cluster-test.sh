@@ -240,7 +240,7 @@ gt "$q" 0 || fail "the replay is empty before the learner's kill"
 log "kill -9 the learner (ddfg train, pid $pid in the head) with a Q replay of $q episodes" \
     "(ids $first..$last, ${queued:-?} queued for the writer)"
 tl=$(now_ms)
-docker exec "$HEAD" kill -9 "$pid"
+docker exec "$HEAD" bash -c 'kill -9 "$1"' _ "$pid"  # (kill: a builtin)
 t_metrics= t_actors= t_up= res= u1= pid2= alive=
 while :; do
     bounded

@@ -3,7 +3,9 @@
 
   probe.py metrics        the head's learner: /metrics on 127.0.0.1:9100 (null when it does
                           not answer) and the pid in /tmp/ddfg-train.pid (head.sh's learner)
-  probe.py actors         the actor processes on this node ("ddfg actor K run=ID" titles)
+  probe.py actors         the actor processes on this node: Ray's worker processes of the
+                          DDFGActor class (titled "ray::DDFGActor.run" by Ray while it runs
+                          the actor, "ddfg actor K run=ID" where our title stays)
   probe.py resumed DIR    the last "resumed" line of DIR/metrics.jsonl (null when none)
 """
 
@@ -58,7 +60,7 @@ def actors() -> dict:
                 cmd = f.read().replace(b"\0", b" ").decode(errors="replace").strip()
         except OSError:
             continue
-        if cmd.startswith("ddfg actor "):
+        if cmd.startswith(("ddfg actor ", "ray::DDFGActor")):
             titles.append(cmd)
     return {"n": len(titles), "titles": sorted(titles)}
 

@@ -137,7 +137,10 @@ try:
         v = v[k]
 except (ValueError, KeyError, TypeError):
     v = None
-print("" if v is None else (f"{v:g}" if isinstance(v, float) else v))
+if isinstance(v, (dict, list)):
+    print(json.dumps(v))
+else:
+    print("" if v is None else (f"{v:g}" if isinstance(v, float) else v))
 PY
 }
 ge() { python3 -c 'import sys; a, b = sys.argv[1:]; sys.exit(0 if a and b and float(a) >= float(b) else 1)' "$1" "$2"; }
@@ -279,5 +282,5 @@ log "OK: learner restarted with its replay ($rq episodes, ids $rfirst..$rlast; $
     "updates rising after ${t_up}s"
 TIMES+=", learner killed -> /metrics ${t_metrics}s / actors alive ${t_actors}s / updates ${t_up}s"
 log "head.sh: $(docker logs "$HEAD" 2>&1 | grep -c '^head.sh: starting the learner') learner starts;" \
-    "$(docker logs "$HEAD" 2>&1 | grep -m1 -o 'resumed .*' || true)"
+    "$(docker logs "$HEAD" 2>&1 | grep -m1 'head.sh: the learner died' || true)"
 RESULT=PASS

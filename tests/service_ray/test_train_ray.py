@@ -183,6 +183,9 @@ def test_train_on_a_local_ray_instance_and_shut_it_down(tmp_path):
             f"run.total_env_steps={budget}",
             "metrics.port=0",
             f"transport.listen=tcp/127.0.0.1:{zport}",
+            # the actors ask for a custom resource: the local instance must offer it, else
+            # they never start and the run does not end
+            "run.actor_resources={ddfg_actor_node: 1}",
         ]
         t0 = time.monotonic()
         obs, log = _run_to_end(renv, args, tmp_path, run, zport)

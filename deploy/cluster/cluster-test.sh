@@ -184,8 +184,8 @@ log "OK after ${UP_TOOK}s: actors on worker1=$n1 worker2=$n2 head=$nh; alive=$al
 log "    worker1: $(jget "$(probe "$W1" actors)" titles)"
 log "    worker2: $(jget "$(probe "$W2" actors)" titles)"
 log "    Zenoh over the cluster network: $(docker exec "$HEAD" python -c '
-import subprocess, sys
-print(open("/proc/net/tcp").read().count(":1D17 "), "tcp sockets on port 7447 at the head")' 2>/dev/null || echo ?)"
+print(open("/proc/net/tcp").read().count(":1D17 "), "tcp sockets on port 7447 at the head")' \
+    2>/dev/null || echo ?)"
 log "    net in/out: head $(docker stats --no-stream --format '{{.NetIO}}' "$HEAD")," \
     "worker1 $(docker stats --no-stream --format '{{.NetIO}}' "$W1")," \
     "worker2 $(docker stats --no-stream --format '{{.NetIO}}' "$W2")"

@@ -47,6 +47,7 @@ MODULES = [
     "bench_replay_store",
     "bench_baselines",
     "bench_envs",
+    "bench_smax",
     "bench_service",
 ]
 TITLES = {
@@ -58,6 +59,7 @@ TITLES = {
     "bench_replay_store": "The Q replay on disk (replay.persist): update rate, bytes, reload",
     "bench_baselines": "Baselines: action selection and one update on HO-PP, beside DDFG",
     "bench_envs": "Other environments: env steps/s alone and while training",
+    "bench_smax": "SMAX 3s5z: env steps/s on one core (8 and 32 envs) and the training rate",
     "bench_service": "End to end: processes mode over Zenoh (learner + 1, 2, 4 actors)",
     "bench_soak": "Soak: 30 minutes of processes mode with 4 actors",
 }

@@ -12,6 +12,12 @@ The enemy is SMAX's heuristic AI (``HeuristicEnemySMAX``); the agents are the al
 envs step in one jitted ``vmap`` of ``step_env`` (no auto-reset: ``reset(mask)`` as in
 ``BatchHOPredatorPrey``). Outputs, N allies, A = n_enemies + 5 actions:
 
+Start-up is jax's compile (seconds per map and batch size), so: the batch is padded to a
+multiple of ``PAD_TO`` envs (the pads stop and are dropped), and the actors' env and the
+learner's evaluation env share one compile wherever their sizes round to the same multiple;
+compiled functions persist on disk between processes (``compile_cache_dir``); each step's
+outputs come back to the host as one array.
+
 - obs float32 [B, N, O] (SMAX's unit-list observation), state float32 [B, S] (its world state).
 - avail uint8 [B, N, A]: SMAX's unit availability (moves, stop, the enemies in range); a dead
   ally can only stop (action 4), and ``alive()`` marks it dead.
@@ -26,6 +32,7 @@ Needs ``jax`` and ``jaxmarl`` (``pip install 'ddfg[smax]'``).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -76,7 +83,49 @@ def scenario(map_name: str):
     return table[map_name]
 
 
-_COMPILED: dict = {}  # (map_name, max_steps, kwargs) -> (env, reset_where, step)
+PAD_TO = 8  # batches are padded to a multiple of this: one compile serves sizes 1..8, 9..16
+STOP = 4  # SMAX's stop action: always available (a dead unit's only one); the pads take it
+
+
+def padded_size(n_envs: int) -> int:
+    """The batch size jax compiles for ``n_envs`` envs (the next multiple of ``PAD_TO``)."""
+    return -(-int(n_envs) // PAD_TO) * PAD_TO
+
+
+def compile_cache_dir(environ=None) -> str | None:
+    """Where compiled SMAX functions persist between processes (jax's compilation cache).
+
+    ``DDFG_JAX_CACHE``: a directory, or ``off`` (also ``0``, ``false``, empty) for none;
+    unset: ``$XDG_CACHE_HOME/ddfg/jax`` (default ``~/.cache/ddfg/jax``). jax's own
+    ``JAX_COMPILATION_CACHE_DIR``, when set, wins (``enable_compile_cache`` leaves it)."""
+    env = os.environ if environ is None else environ
+    value = env.get("DDFG_JAX_CACHE")
+    if value is not None:
+        return None if value.strip().lower() in ("", "0", "off", "false", "no") else value
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "ddfg", "jax")
+
+
+def enable_compile_cache() -> str | None:
+    """Point jax's persistent compilation cache at ``compile_cache_dir()`` unless jax already
+    has one (``JAX_COMPILATION_CACHE_DIR``) or it is off; returns the directory in use."""
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return current
+    path = compile_cache_dir()
+    if path is None:
+        return None
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:  # a read-only home: compile every time, as without the cache
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    return path
+
+
+_COMPILED: dict = {}  # (map_name, max_steps, kwargs) -> (env, reset_where, step, reset_all)
 
 
 def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
@@ -90,21 +139,25 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
     import jax.numpy as jnp
     from jaxmarl.environments.smax.heuristic_enemy_smax_env import HeuristicEnemySMAX
 
+    enable_compile_cache()
+
     # SMAX ends an episode one step after its max_steps; BatchSMAX truncates at max_steps.
     env = HeuristicEnemySMAX(scenario=scenario(map_name), max_steps=max_steps, **smax_kwargs)
     agents = list(env.agents)
     n = len(agents)
 
     def outputs(obs, state):
+        """One env's obs, world state, avail and alive, flattened into one float32 row (one
+        host transfer per batch; ``BatchSMAX._unpack`` splits it)."""
         avail = env.get_avail_actions(state)
-        o = jnp.stack([obs[a] for a in agents])
-        av = jnp.stack([avail[a] for a in agents]).astype(jnp.uint8)
-        return o, obs["world_state"], av, state.state.unit_alive[:n]
+        parts = [obs[a] for a in agents] + [obs["world_state"]]
+        parts += [avail[a] for a in agents] + [state.state.unit_alive[:n]]
+        return jnp.concatenate([jnp.ravel(p).astype(jnp.float32) for p in parts])
 
     def reset_one(key):
         key, k = jax.random.split(key)
         obs, state = env.reset(k)
-        return (key, state, *outputs(obs, state))
+        return key, state, outputs(obs, state)
 
     def step_one(key, state, actions):
         key, k = jax.random.split(key)
@@ -116,7 +169,8 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
         terminated = allies_dead | enemies_dead
         won = enemies_dead & ~allies_dead
         reward = jnp.mean(jnp.stack([rewards[a] for a in agents]))
-        return (key, state, *outputs(obs, state), reward, terminated, won)
+        tail = jnp.stack([reward, terminated.astype(jnp.float32), won.astype(jnp.float32)])
+        return key, state, jnp.concatenate([outputs(obs, state), tail])
 
     def reset_where(keys, states, mask):
         fresh = jax.vmap(reset_one)(keys)
@@ -125,7 +179,7 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
             fresh[:2],
             (keys, states),
         )
-        return (*pick, *fresh[2:])
+        return (*pick, fresh[2])
 
     out = _COMPILED[key] = (
         env,
@@ -182,12 +236,20 @@ class BatchSMAX:
         self.n_actions = int(env.action_spaces[self.agents[0]].n)
         self.obs_dim = int(env.obs_size)
         self.state_dim = int(env.state_size)
+        # the pads (envs n_envs.. of the compiled batch) are keyed after the last env
+        p = self._padded = padded_size(b)
+        seed_list += [max(seed_list) + 1 + j for j in range(p - b)]
         self._keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
         # placeholder states (zeros of the right structure); the first reset replaces them
         shapes = jax.eval_shape(reset_all, self._keys)[1]
         self._states = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
         out = StepBuffers(b, n, self.n_actions, self.obs_dim, self.state_dim, np.float32)
         self._obs, self._state, self._avail, self._alive = out.obs, out.state, out.avail, out.alive
+        # the columns of a packed output row (see _compiled's outputs)
+        widths = [n * self.obs_dim, self.state_dim, n * self.n_actions, n]
+        self._cuts = np.cumsum(widths).tolist()
+        self._acts = np.full((p, n), STOP, np.int32)  # the pads' rows stay STOP
+        self._pads_ready = False  # the pads are reset with the first reset
         self._t = np.zeros(b, np.int64)
         self._done = np.ones(b, np.bool_)
         self._started = np.zeros(b, np.bool_)
@@ -201,12 +263,18 @@ class BatchSMAX:
         """{"battle_won": float32 [B]}: each env's last finished episode (NaN: none yet)."""
         return {"battle_won": self._won.copy()}
 
-    def _take(self, obs, state, avail, alive, rows=None):
+    def _take(self, packed, rows=None) -> np.ndarray:
+        """Copy one packed output (float32 [padded B, K], one host transfer) of the real envs
+        (``rows``: bool [B], all if None) into the buffers; returns the columns past them."""
+        b, n = self.n_envs, self.n_agents
+        flat = np.asarray(packed)[:b]
         rows = slice(None) if rows is None else rows
-        self._obs[rows] = np.asarray(obs)[rows]
-        self._state[rows] = np.asarray(state)[rows]
-        self._avail[rows] = np.asarray(avail)[rows]
-        self._alive[rows] = np.asarray(alive)[rows]
+        c0, c1, c2, c3 = self._cuts
+        self._obs[rows] = flat[rows, :c0].reshape(-1, n, self.obs_dim)
+        self._state[rows] = flat[rows, c0:c1]
+        self._avail[rows] = flat[rows, c1:c2].reshape(-1, n, self.n_actions)
+        self._alive[rows] = flat[rows, c2:c3]
+        return flat[:, c3:]
 
     def reset(self, mask=None):
         """Reset the envs where mask (bool [B]) is True, all if None. Returns (obs, state,
@@ -216,8 +284,14 @@ class BatchSMAX:
         m = np.ones(self.n_envs, np.bool_) if mask is None else np.asarray(mask, np.bool_)
         if m.shape != (self.n_envs,):
             raise ValueError(f"mask must have shape ({self.n_envs},), got {m.shape}")
-        self._keys, self._states, *out = self._reset_where(self._keys, self._states, jnp.asarray(m))
-        self._take(*out, rows=m)
+        full = np.zeros(self._padded, np.bool_)
+        full[: self.n_envs] = m
+        full[self.n_envs :] = not self._pads_ready
+        self._pads_ready = True
+        self._keys, self._states, packed = self._reset_where(
+            self._keys, self._states, jnp.asarray(full)
+        )
+        self._take(packed, rows=m)
         self._t[m] = 0
         self._done[m] = False
         self._started[m] = True
@@ -236,21 +310,22 @@ class BatchSMAX:
             raise ValueError(
                 f"env {i}, {self.agents[k]}: action {int(acts[i, k])} is not available"
             )
-        (self._keys, self._states, obs, state, avail, alive, reward, term, won) = self._step(
-            self._keys, self._states, jnp.asarray(acts, dtype=jnp.int32)
+        self._acts[: self.n_envs] = acts
+        self._keys, self._states, packed = self._step(
+            self._keys, self._states, jnp.asarray(self._acts)
         )
-        self._take(obs, state, avail, alive)
+        reward, term, won = self._take(packed).T
         self._t += 1
-        term = np.asarray(term)
+        term = term > 0.5
         trunc = ~term & (self._t >= self.episode_limit)
         done = term | trunc
         self._done |= done
-        self._won[done] = np.asarray(won)[done].astype(np.float32)
+        self._won[done] = won[done]
         return (
             self._obs.copy(),
             self._state.copy(),
             self._avail.copy(),
-            np.asarray(reward, dtype=np.float32),
-            term.copy(),
-            trunc.copy(),
+            reward.copy(),
+            term,
+            trunc,
         )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -27,9 +28,9 @@ SMAC_WHY = smac_unavailable()
 # --- SMAX ------------------------------------------------------------------------------------
 
 
-@pytest.mark.skipif(HAVE_JAXMARL, reason="jaxmarl is installed: the SMAX tests below run")
-def test_smax_without_jaxmarl_is_a_clear_error():
-    with pytest.raises(EnvAdapterError, match=r"needs jax and jaxmarl .*ddfg\[smax\]"):
+def test_smax_without_jaxmarl_is_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "jaxmarl", None)  # as if not installed (CI has it)
+    with pytest.raises(EnvAdapterError, match=r"needs jax and jaxmarl .*ddfg\[smax\].*jaxmarl"):
         make_batch_env(load_config(None, ["env.name=smax"]).env, 1, 0)
 
 
@@ -105,6 +106,40 @@ def test_smax_seeding_is_deterministic():
     np.testing.assert_array_equal(a, run(3))
     np.testing.assert_array_equal(a[:, 1], run(4)[:, 0])
     assert not np.array_equal(a, run(5))
+
+
+@pytest.mark.skipif(not HAVE_JAXMARL, reason=SMAX_SKIP)
+def test_smax_batch_sizes_share_one_compile_and_step_alike():
+    """Batches of 3 and 5 envs (an eval env beside an actors' env) run on one compile of
+    SMAX's step (the batch is padded), give B rows, and their shared envs the same steps."""
+    from ddfg.envs.smax import BatchSMAX, padded_size
+
+    assert [padded_size(b) for b in (1, 3, 8, 9, 16, 17)] == [8, 8, 8, 16, 16, 24]
+    envs = [smax(seed=2), BatchSMAX(3, seeds=2, map_name="3m", max_steps=20)]
+    envs.append(BatchSMAX(5, seeds=2, map_name="3m", max_steps=20))
+    outs = [env.reset() for env in envs]
+    rng = np.random.default_rng(1)
+    for _ in range(25):
+        avail = outs[0][2][:3] & outs[1][2] & outs[2][2][:3]
+        acts = (rng.random(avail.shape) * avail).argmax(-1)  # available in every env 0..2
+        outs = [env.step(np.concatenate([acts, np.full((env.n_envs - 3, 3), 4)])) for env in envs]
+        for out, env in zip(outs, envs):
+            assert [len(x) for x in out] == [env.n_envs] * 6
+        for a, b in zip(outs[1], outs[2]):
+            np.testing.assert_array_equal(a, b[:3])
+        done = [out[4] | out[5] for out in outs]
+        outs = [env.reset(d) if d.any() else out[:3] for env, d, out in zip(envs, done, outs)]
+    assert envs[0]._step._cache_size() == 1  # one compiled step for sizes 3, 4 and 5
+
+
+def test_smax_compile_cache_dir_setting():
+    from ddfg.envs.smax import compile_cache_dir
+
+    assert compile_cache_dir({"DDFG_JAX_CACHE": "/x/jax"}) == "/x/jax"
+    for off in ("off", "0", "", "false"):
+        assert compile_cache_dir({"DDFG_JAX_CACHE": off}) is None
+    assert compile_cache_dir({"XDG_CACHE_HOME": "/c"}) == "/c/ddfg/jax"
+    assert compile_cache_dir({}).endswith("/.cache/ddfg/jax")
 
 
 @pytest.mark.skipif(not HAVE_JAXMARL, reason=SMAX_SKIP)

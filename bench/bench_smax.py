@@ -18,7 +18,9 @@ in this one after its 8-env compile (the steady rate of a long run).
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -44,6 +46,7 @@ def one_core() -> str:
 def fresh_cache() -> str:
     """A new, empty persistent compilation cache for this process (cold compiles)."""
     path = tempfile.mkdtemp(prefix="ddfg-bench-jax-")
+    atexit.register(shutil.rmtree, path, ignore_errors=True)
     os.environ["DDFG_JAX_CACHE"] = path
     return path
 

@@ -1,8 +1,10 @@
-"""``ddfg train run.mode=local env.name=smax`` on each map of the paper that SMAX can build.
+"""DDFG trained in local mode on each map of the paper that SMAX can build.
 
-Through the real CLI, a few thousand env steps per map: the run finishes, every evaluation
-line of ``metrics.jsonl`` has the win rate, and the compiled SMAX functions land in the
-persistent compilation cache (a fresh one for this module, so the compiles are cold).
+A few thousand env steps per map: the run finishes, every evaluation line of
+``metrics.jsonl`` has the win rate. 3s5z goes through the real CLI (``ddfg train
+run.mode=local env.name=smax ...``, the command of the long runs) with a fresh persistent
+compilation cache, which the run must fill; the other maps run ``train_local`` (what the CLI
+calls) in this process, so they share its imports (start-up is most of a short run).
 """
 
 from __future__ import annotations
@@ -29,20 +31,8 @@ PAPER_MAPS = [name for name, built in SMAX_MAPS.items() if built is not None]
 STEPS = 2000
 
 
-def test_every_paper_map_smax_builds_is_trained():
-    assert PAPER_MAPS == ["3s5z", "5m_vs_6m", "8m_vs_9m"]
-
-
-@pytest.fixture(scope="module")
-def jax_cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("jax-cache")
-
-
-@pytest.mark.parametrize("map_name", PAPER_MAPS)
-def test_local_run_on_a_paper_map_reports_the_win_rate(map_name, tmp_path, jax_cache):
-    run = tmp_path / "run"
-    args = [
-        "train",
+def overrides(map_name: str, run_dir) -> list[str]:
+    return [
         "run.mode=local",
         "run.progress=false",
         "metrics.port=0",
@@ -54,17 +44,11 @@ def test_local_run_on_a_paper_map_reports_the_win_rate(map_name, tmp_path, jax_c
         f"eval.every_env_steps={STEPS}",
         "eval.episodes=8",
         "replay.updates_per_round=1",  # the test is the service on SMAX, not the update ratio
-        f"run.dir={run}",
+        f"run.dir={run_dir}",
     ]
-    env = {**os.environ, "DDFG_JAX_CACHE": str(jax_cache)}
-    p = subprocess.run(
-        [sys.executable, "-m", "launch.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
-    )
-    assert p.returncode == 0, f"ddfg train on {map_name} failed:\n{p.stdout}\n{p.stderr}"
+
+
+def assert_finished_with_win_rates(run) -> None:
     lines = read_jsonl(run / "metrics.jsonl")
     evals = [r for r in lines if "test_return_mean" in r]
     assert len(evals) >= 2  # at 0 and at the end
@@ -73,4 +57,33 @@ def test_local_run_on_a_paper_map_reports_the_win_rate(map_name, tmp_path, jax_c
     end = lines[-1]
     assert end.get("final") and end["env_steps"] >= STEPS and end["updates"] > 0
     assert (run / "checkpoints" / "latest.pt").is_file()
-    assert list(jax_cache.glob("jit_step_one-*")), "SMAX's step did not reach the jax cache"
+
+
+def test_the_paper_maps_smax_builds():
+    assert PAPER_MAPS == ["3s5z", "5m_vs_6m", "8m_vs_9m"]
+
+
+def test_cli_local_run_on_3s5z_reports_the_win_rate(tmp_path):
+    run, cache = tmp_path / "run", tmp_path / "jax-cache"
+    p = subprocess.run(
+        [sys.executable, "-m", "launch.cli", "train", *overrides("3s5z", run)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "DDFG_JAX_CACHE": str(cache)},
+    )
+    assert p.returncode == 0, f"ddfg train on 3s5z failed:\n{p.stdout}\n{p.stderr}"
+    assert_finished_with_win_rates(run)
+    # the next run of this map loads SMAX's compiled step instead of compiling it
+    assert list(cache.glob("jit_step_one-*")), "SMAX's step did not reach the jax cache"
+
+
+@pytest.mark.parametrize("map_name", [m for m in PAPER_MAPS if m != "3s5z"])
+def test_local_run_on_a_paper_map_reports_the_win_rate(map_name, tmp_path):
+    from ddfg.config import load_config
+    from launch.local import train_local
+
+    run = tmp_path / "run"
+    res = train_local(load_config(None, overrides(map_name, run)))
+    assert 0.0 <= res["test_battle_won_mean"] <= 1.0
+    assert_finished_with_win_rates(run)

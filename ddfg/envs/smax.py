@@ -279,7 +279,6 @@ class BatchSMAX:
     def reset(self, mask=None):
         """Reset the envs where mask (bool [B]) is True, all if None. Returns (obs, state,
         avail) for ALL envs (copies)."""
-        import jax.numpy as jnp
 
         m = np.ones(self.n_envs, np.bool_) if mask is None else np.asarray(mask, np.bool_)
         if m.shape != (self.n_envs,):
@@ -288,9 +287,9 @@ class BatchSMAX:
         full[: self.n_envs] = m
         full[self.n_envs :] = not self._pads_ready
         self._pads_ready = True
-        self._keys, self._states, packed = self._reset_where(
-            self._keys, self._states, jnp.asarray(full)
-        )
+        # numpy arguments go straight to the jitted function (a jnp.asarray first would
+        # dispatch one more computation per call)
+        self._keys, self._states, packed = self._reset_where(self._keys, self._states, full)
         self._take(packed, rows=m)
         self._t[m] = 0
         self._done[m] = False
@@ -299,7 +298,6 @@ class BatchSMAX:
 
     def step(self, actions):
         """actions int [B, N] -> (obs, state, avail, reward, terminated, truncated)."""
-        import jax.numpy as jnp
 
         acts = checked_actions(actions, self._done, self._started, self.n_agents)
         ok = (acts >= 0) & (acts < self.n_actions)
@@ -311,9 +309,7 @@ class BatchSMAX:
                 f"env {i}, {self.agents[k]}: action {int(acts[i, k])} is not available"
             )
         self._acts[: self.n_envs] = acts
-        self._keys, self._states, packed = self._step(
-            self._keys, self._states, jnp.asarray(self._acts)
-        )
+        self._keys, self._states, packed = self._step(self._keys, self._states, self._acts)
         reward, term, won = self._take(packed).T
         self._t += 1
         term = term > 0.5

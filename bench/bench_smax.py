@@ -4,13 +4,21 @@ The whole child process is pinned to one core (jax's CPU thread pool too). Env f
 ``BatchSMAX`` of 8 and of 32 envs (one jitted vmap of SMAX's step per batch), uniform
 random available actions drawn between timed calls, only ``step`` and the resets of finished
 envs timed, the compile excluded; beside them the start-up: build + first reset + first step
-(jax's compile) of the first batch env in the process, and of a second one of another size
-(what the learner's evaluation env costs next to the actors' env). The persistent
+(jax's compile) of the first batch env in the process (8 envs), then of a 4-env one (what
+the learner's evaluation env costs beside the actors' env) and a 32-env one. The persistent
 compilation cache is pointed at a fresh temporary directory, so these are cold compiles.
 Then the end-to-end rate: a short DDFG ``run.mode=local`` run on 3s5z (acting, the paper's
 update ratio, evaluations of 8 episodes), env steps over its ``metrics.jsonl`` wall time
 (imports not included): once in a fresh process (jax compiles, as a new run does) and once
 in this one after its 8-env compile (the steady rate of a long run).
+
+Where the time goes (``--profile``, 3s5z, 8 envs, 2026-12-24): a warm 3,000-step local run
+spends about 2/3 of its time in the learner's DDFG update (half of that in max-plus for the
+target actions), 1/6 acting, and only a few percent in SMAX itself; a cold short run
+spends as much again on jax's compile. Hence BatchSMAX pads every batch to a multiple of 8
+envs (the actors' env and the evaluation env share one compile when they round alike),
+keeps compiled functions on disk between processes (``DDFG_JAX_CACHE``), and brings each
+step's outputs to the host as one array with numpy arguments passed straight in.
 
     python -m bench.bench_smax             # the figures
     python -m bench.bench_smax --profile   # plus cProfile's top functions of each part
@@ -114,10 +122,15 @@ def run(report, profile: bool = False) -> None:
     fresh_cache()
     prof = _profiler(profile)
     envs = {}
-    for i, b in enumerate(BATCHES):
+    for b, which in (
+        (8, "the first batch env of the process"),
+        (4, "after the 8-env one (as the evaluation env of 4 episodes beside 8-env actors)"),
+        (32, "after the 8- and 4-env ones"),
+    ):
         with prof(f"start-up of {b} envs"):
-            envs[b], s = startup_s(b)
-        which = "first batch env of the process" if i == 0 else "a second batch size after it"
+            env, s = startup_s(b)
+        if b in BATCHES:
+            envs[b] = env
         report(f"smax/startup_{b}envs_s", s, "s", f"build + first reset + step, {which}")
     for b, env in envs.items():
         with prof(f"stepping {b} envs"):

@@ -202,6 +202,7 @@ def machine() -> dict:
         "torch": version("torch"),
         "numpy": version("numpy"),
         "numba": version("numba"),
+        "jax": f"{version('jax')} (jaxmarl {version('jaxmarl')})",
         "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
 
@@ -284,6 +285,7 @@ def render(info: dict, results: dict[str, dict]) -> str:
         f"| torch | {info['torch']} |",
         f"| numpy | {info['numpy']} |",
         f"| numba | {info['numba']} |",
+        f"| jax | {info.get('jax', '?')} |",
         f"| date | {info['date']} |",
         f"| total wall time | {total:.0f} s over {len(plain)} module(s) of `make bench` "
         f"(target < {TOTAL_TARGET_S:.0f} s: {'met' if total < TOTAL_TARGET_S else 'missed'})"

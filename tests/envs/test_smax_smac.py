@@ -30,7 +30,8 @@ SMAC_WHY = smac_unavailable()
 
 def test_smax_without_jaxmarl_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "jaxmarl", None)  # as if not installed (CI has it)
-    with pytest.raises(EnvAdapterError, match=r"needs jax and jaxmarl .*ddfg\[smax\].*jaxmarl"):
+    why = r"needs jax and jaxmarl .*ddfg\[smax\].*: jax(marl)? is not installed"
+    with pytest.raises(EnvAdapterError, match=why):
         make_batch_env(load_config(None, ["env.name=smax"]).env, 1, 0)
 
 

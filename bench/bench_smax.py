@@ -8,9 +8,10 @@ envs timed, the compile excluded; beside them the start-up: build + first reset 
 the learner's evaluation env costs beside the actors' env) and a 32-env one. The persistent
 compilation cache is pointed at a fresh temporary directory, so these are cold compiles.
 Then the end-to-end rate: a short DDFG ``run.mode=local`` run on 3s5z (acting, the paper's
-update ratio, evaluations of 8 episodes), env steps over its ``metrics.jsonl`` wall time
-(imports not included): once in a fresh process (jax compiles, as a new run does) and once
-in this one after its 8-env compile (the steady rate of a long run).
+update ratio), env steps over its ``metrics.jsonl`` wall time (imports not included): in a
+fresh process (jax compiles, as a new run does) with 8 envs and evaluations of 8 episodes,
+and with the defaults, 16 envs and evaluations of 10 (two batch sizes); and with 8 envs in
+this process after its 8-env compile (the steady rate of a long run).
 
 Where the time goes (``--profile``, 3s5z, 8 envs, 2026-12-24): a warm 3,000-step local run
 spends about 2/3 of its time in the learner's DDFG update (half of that in max-plus for the
@@ -18,7 +19,10 @@ target actions), 1/6 acting, and only a few percent in SMAX itself; a cold short
 spends as much again on jax's compile. Hence BatchSMAX pads every batch to a multiple of 8
 envs (the actors' env and the evaluation env share one compile when they round alike),
 keeps compiled functions on disk between processes (``DDFG_JAX_CACHE``), and brings each
-step's outputs to the host as one array with numpy arguments passed straight in.
+step's outputs to the host as one array with numpy arguments passed straight in. Measured
+against bfd160d (the BatchSMAX before them) in alternating fresh processes on one machine:
+the default-config cold run (16 envs, evaluations of 10) 160, 163 -> 231, 240 env steps/s
+(x1.46: one compile instead of two); env stepping in the side-by-side section below.
 
     python -m bench.bench_smax             # the figures
     python -m bench.bench_smax --profile   # plus cProfile's top functions of each part
@@ -81,7 +85,9 @@ def steps_per_s(env, seconds: float = SECONDS, seed: int = 0) -> float:
     return timed_steps_per_s(env, env.n_envs, seconds, np.random.default_rng(seed))
 
 
-def training_steps_per_s(steps: int = TRAIN_STEPS) -> tuple[float, float]:
+def training_steps_per_s(
+    steps: int = TRAIN_STEPS, envs: int = 8, eval_episodes: int = 8
+) -> tuple[float, float]:
     """(env steps/s, win rate of the last evaluation) of a short DDFG local-mode run."""
     from ddfg.config import load_config
     from ddfg.records import read_jsonl
@@ -95,11 +101,11 @@ def training_steps_per_s(steps: int = TRAIN_STEPS) -> tuple[float, float]:
                 f"env.kwargs={{map_name: {MAP}}}",
                 "run.mode=local",
                 "run.progress=false",
-                "run.envs_per_actor=8",
+                f"run.envs_per_actor={envs}",
                 f"run.total_env_steps={steps}",
                 f"run.dir={tmp}/run",
                 f"eval.every_env_steps={steps}",
-                "eval.episodes=8",
+                f"eval.episodes={eval_episodes}",
                 "metrics.port=0",
                 "logging.tensorboard=false",
             ],
@@ -143,9 +149,9 @@ def run(report, profile: bool = False) -> None:
         )
     # cold: a fresh process (jax compiles the env as a new run does); warm: this process,
     # whose jit cache holds the 8-env functions (the steady rate of a long run)
-    cold = run_child("bench.bench_smax", ["--train"], timeout=900)
-    for rec in cold:
-        report(rec["name"], rec["value"], rec["unit"], rec["note"] + f"; {pinned}")
+    for envs in (8, 16):
+        for rec in run_child("bench.bench_smax", ["--train", str(envs)], timeout=900):
+            report(rec["name"], rec["value"], rec["unit"], rec["note"] + f"; {pinned}")
     with prof("training"):
         rate, won = training_steps_per_s()
     report(
@@ -157,20 +163,23 @@ def run(report, profile: bool = False) -> None:
     )
 
 
-def train_child(out: str) -> None:
-    """The cold training figure, in this fresh process (``--train --out FILE``)."""
+def train_child(out: str, envs: int) -> None:
+    """A cold training figure, in this fresh process (``--train ENVS --out FILE``): 8 envs
+    with evaluations of 8 episodes, or 16 with 10 (the defaults: two batch sizes)."""
     one_core()
     fresh_cache()
     report = JsonReport(out)
+    episodes = 8 if envs == 8 else 10
     try:
-        rate, won = training_steps_per_s()
+        rate, won = training_steps_per_s(envs=envs, eval_episodes=episodes)
+        name = "" if envs == 8 else f"_{envs}envs_eval{episodes}"
         report(
-            "smax/3s5z_training_steps_per_s",
+            f"smax/3s5z_training{name}_steps_per_s",
             rate,
             "env steps/s",
-            f"DDFG run.mode=local in a fresh process, {TRAIN_STEPS} env steps, 8 envs, the "
-            f"paper's update ratio, evaluations of 8 episodes at 0 and {TRAIN_STEPS} (win "
-            f"rate {won:.2f}); jax's compile included, imports not",
+            f"DDFG run.mode=local in a fresh process, {TRAIN_STEPS} env steps, {envs} envs, "
+            f"the paper's update ratio, evaluations of {episodes} episodes at 0 and "
+            f"{TRAIN_STEPS} (win rate {won:.2f}); jax's compile included, imports not",
         )
     finally:
         report.close()
@@ -203,7 +212,7 @@ def _profiler(on: bool):
 def main() -> None:
     args = sys.argv[1:]
     if "--train" in args:
-        train_child(args[args.index("--out") + 1])
+        train_child(args[args.index("--out") + 1], int(args[args.index("--train") + 1]))
         return
     run(print_report(width=36), profile="--profile" in sys.argv[1:])
 

@@ -12,12 +12,6 @@ The enemy is SMAX's heuristic AI (``HeuristicEnemySMAX``); the agents are the al
 envs step in one jitted ``vmap`` of ``step_env`` (no auto-reset: ``reset(mask)`` as in
 ``BatchHOPredatorPrey``). Outputs, N allies, A = n_enemies + 5 actions:
 
-Start-up is jax's compile (seconds per map and batch size), so: the batch is padded to a
-multiple of ``PAD_TO`` envs (the pads stop and are dropped), and the actors' env and the
-learner's evaluation env share one compile wherever their sizes round to the same multiple;
-compiled functions persist on disk between processes (``compile_cache_dir``); each step's
-outputs come back to the host as one array.
-
 - obs float32 [B, N, O] (SMAX's unit-list observation), state float32 [B, S] (its world state).
 - avail uint8 [B, N, A]: SMAX's unit availability (moves, stop, the enemies in range); a dead
   ally can only stop (action 4), and ``alive()`` marks it dead.
@@ -26,6 +20,12 @@ outputs come back to the host as one array.
 - terminated: a team was eliminated; truncated: ``max_steps`` reached first.
 - ``episode_metrics["battle_won"]`` float32 [B]: 1 when the last finished episode of env i
   ended with every enemy dead and an ally alive (the win rate is its mean over episodes).
+
+Start-up is jax's compile (seconds per map and batch size), so: the batch is padded to a
+multiple of ``PAD_TO`` envs (the pads stop and are dropped), and the actors' env and the
+learner's evaluation env share one compile wherever their sizes round to the same multiple;
+compiled functions persist on disk between processes (``compile_cache_dir``); each step's
+outputs come back to the host as one array.
 
 Needs ``jax`` and ``jaxmarl`` (``pip install 'ddfg[smax]'``).
 """
@@ -148,7 +148,7 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
 
     def outputs(obs, state):
         """One env's obs, world state, avail and alive, flattened into one float32 row (one
-        host transfer per batch; ``BatchSMAX._unpack`` splits it)."""
+        host transfer per batch; ``BatchSMAX._take`` splits it)."""
         avail = env.get_avail_actions(state)
         parts = [obs[a] for a in agents] + [obs["world_state"]]
         parts += [avail[a] for a in agents] + [state.state.unit_alive[:n]]

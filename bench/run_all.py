@@ -47,6 +47,7 @@ MODULES = [
     "bench_replay_store",
     "bench_baselines",
     "bench_envs",
+    "bench_smax",
     "bench_service",
 ]
 TITLES = {
@@ -58,6 +59,7 @@ TITLES = {
     "bench_replay_store": "The Q replay on disk (replay.persist): update rate, bytes, reload",
     "bench_baselines": "Baselines: action selection and one update on HO-PP, beside DDFG",
     "bench_envs": "Other environments: env steps/s alone and while training",
+    "bench_smax": "SMAX 3s5z: env steps/s on one core (8 and 32 envs) and the training rate",
     "bench_service": "End to end: processes mode over Zenoh (learner + 1, 2, 4 actors)",
     "bench_soak": "Soak: 30 minutes of processes mode with 4 actors",
 }
@@ -200,6 +202,7 @@ def machine() -> dict:
         "torch": version("torch"),
         "numpy": version("numpy"),
         "numba": version("numba"),
+        "jax": f"{version('jax')} (jaxmarl {version('jaxmarl')})",
         "date": _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
 
@@ -282,6 +285,7 @@ def render(info: dict, results: dict[str, dict]) -> str:
         f"| torch | {info['torch']} |",
         f"| numpy | {info['numpy']} |",
         f"| numba | {info['numba']} |",
+        f"| jax | {info.get('jax', '?')} |",
         f"| date | {info['date']} |",
         f"| total wall time | {total:.0f} s over {len(plain)} module(s) of `make bench` "
         f"(target < {TOTAL_TARGET_S:.0f} s: {'met' if total < TOTAL_TARGET_S else 'missed'})"

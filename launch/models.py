@@ -17,6 +17,7 @@ import datetime as dt
 import hashlib
 import json
 import math
+import os
 import shutil
 from pathlib import Path
 
@@ -25,7 +26,8 @@ import yaml
 RULES = ("sample", "topk")
 Z95 = 1.96  # the normal approximation: 100 episodes
 # keys of a stored config that say where and how a run ran, not what it trained
-_PLACE = ("run.dir", "run.id", "run.progress", "transport.", "metrics.", "checkpoint.", "logging.")
+_PLACE = ("run.dir", "run.id", "run.progress", "run.actor_resources", "transport.")
+_PLACE += ("metrics.", "checkpoint.", "logging.")
 
 
 def evaluate(path: str | Path, episodes: int, graph: str) -> dict:
@@ -88,6 +90,7 @@ def export(
     note: str = "",
 ) -> Path:
     """Copy ``checkpoint`` to ``out`` (NAME.pt) and write its card NAME.md beside it."""
+    from ddfg import config as C
     from ddfg.analysis.compare import last_share_mean, run_curve
     from learner import checkpoint as ckpt
 
@@ -97,13 +100,11 @@ def export(
     state = ckpt.load(src)
     if "q_replay" in state.get("learner", {}):
         raise ValueError(f"{src} holds a Q replay: a model ships weights and config only")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, out)
-    stored = state["config"]
+    stored = C.with_defaults(state["config"])  # (keys newer than the run: as it ran)
     counters = state["learner"]["counters"]
     evals = {}
     for rule in RULES:
-        res = evaluate(out, episodes, rule)
+        res = evaluate(src, episodes, rule)
         m, s = res["test_return_mean"], res["test_return_std"]
         evals[rule] = {"episodes": episodes, "mean": round(m, 2), "std": round(s, 2)}
         evals[rule].update(intervals(m, s, episodes))
@@ -114,7 +115,7 @@ def export(
     card = {
         "model": out.stem,
         "file": out.name,
-        "sha256": hashlib.sha256(out.read_bytes()).hexdigest(),
+        "sha256": hashlib.sha256(src.read_bytes()).hexdigest(),
         "algo": stored["algo"]["name"],
         "env": stored["env"]["name"],
         "rules": rules_of(stored["env"]),
@@ -128,7 +129,13 @@ def export(
         "training_last_5pct": trained,
         "evaluation": evals,
     }
-    out.with_suffix(".md").write_text(render_card(card, note))
+    text = render_card(card, note)
+    # the model and its card appear together, once everything above has worked
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, out)
+    out.with_suffix(".md").write_text(text)
     return out
 
 

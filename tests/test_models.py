@@ -23,7 +23,7 @@ CARDS = sorted(p for p in MODELS.glob("*.md") if p.name != "README.md")
 
 def test_the_shipped_models_are_the_ones_the_readme_promises():
     algos = {card(p)["algo"] for p in CARDS}
-    assert {"dcg"} <= algos, algos  # the best baseline (the default DDFG: its 2M run is on)
+    assert {"ddfg", "dcg"} <= algos, algos  # the default DDFG and the best baseline
     for p in CARDS:
         c = card(p)
         assert c["penalty"] == -1.0 and c["env"] == "hopp", p
@@ -63,6 +63,10 @@ def test_export_writes_a_card_its_model_meets(tmp_path):
     run = tmp_path / "run"
     extra = [f"run.dir={run}", "run.total_env_steps=300", "algo.n_factors=2"]
     train_local(C.load_config(None, [*LOCAL_HOPP, *extra]))
+    # a checkpoint from before a key existed (run.actor_resources) exports as it ran
+    state = ckpt.load(run / "checkpoints" / "latest.pt")
+    del state["config"]["run"]["actor_resources"]
+    ckpt.save_atomic(state, run / "checkpoints" / "latest.pt")
     out = export(run / "checkpoints" / "latest.pt", tmp_path / "models" / "tiny.pt", episodes=8)
     c = card(out.with_suffix(".md"))
     assert c["model"] == "tiny" and c["rules"] == "stated" and c["env_steps"] >= 300

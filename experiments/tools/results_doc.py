@@ -79,7 +79,10 @@ ROWS = (
             ("p=-1_r=0", algo.replace("_", "-")), f"ddfg train algo.name={algo} {_CR}",
             "one seed: an anecdote")
         for algo, name, budget in (("dcg", "DCG", 1_000_000), ("sopcg", "SOPCG", 1_000_000),
-                                   ("ow_qmix", "OW-QMIX", 1_000_000), ("qmix", "QMIX", 500_000))
+                                   ("ow_qmix", "OW-QMIX", 1_000_000), ("casec", "CASEC", 1_000_000),
+                                   ("qmix", "QMIX", 500_000), ("cw_qmix", "CW-QMIX", 500_000),
+                                   ("qtran", "QTRAN", 500_000), ("qplex", "QPLEX", 500_000),
+                                   ("rmappo", "RMAPPO", 500_000))
     ),
     *(
         Row(f"DDFG on {env} (20k env steps)", "-", (f"envs-20k/{env}",), 20_000, None,

@@ -29,32 +29,35 @@ def ddfg(*args, check=True) -> subprocess.CompletedProcess:
     return p
 
 
+FREQUENT = ["eval.every_env_steps=1000"]  # evaluations enough for the checks in 3k steps
+
+
 @pytest.mark.slow
-def test_5k_step_local_run_writes_every_output_and_resumes(tmp_path, monkeypatch):
+def test_3k_step_local_run_writes_every_output_and_resumes(tmp_path, monkeypatch):
     run = tmp_path / "run"
     offline_wandb(tmp_path, monkeypatch)
-    ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=5000", *WANDB)
+    ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=3000", *FREQUENT, *WANDB)
     for name in ("config.yaml", "metrics.jsonl", "checkpoints/latest.pt", "learning_curve.png"):
         assert (run / name).exists(), name
     lines = read_jsonl(run / "metrics.jsonl")
     for key in ("env_steps", "episodes", "updates", "wall_time"):
         assert key in lines[-1]
     evals = [r for r in lines if "test_return_mean" in r]
-    assert len(evals) >= 3  # at 0, 2000, 4000 (and the end)
+    assert len(evals) >= 3  # at 0, 1000, 2000 (and the end)
     end = lines[-1]
-    assert end["env_steps"] >= 5000 and end["updates"] > 0
+    assert end["env_steps"] >= 3000 and end["updates"] > 0
 
     # a second run into the same directory is refused, the first one untouched
-    p = ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=5000", check=False)
+    p = ddfg("train", *SMALL, f"run.dir={run}", "run.total_env_steps=3000", check=False)
     assert p.returncode != 0 and "--resume" in p.stderr
 
     # --resume continues the counters with a longer budget
-    ddfg("train", "--resume", f"run.dir={run}", "run.total_env_steps=9000", "run.progress=false")
+    ddfg("train", "--resume", f"run.dir={run}", "run.total_env_steps=5000", "run.progress=false")
     more = read_jsonl(run / "metrics.jsonl")
     resumed = more[len(lines) :]
     assert resumed and resumed[0]["env_steps"] >= end["env_steps"]
     assert resumed[0]["updates"] >= end["updates"]
-    assert resumed[-1]["env_steps"] >= 9000
+    assert resumed[-1]["env_steps"] >= 5000
 
     # TensorBoard: every scalar of metrics.jsonl, read back with tensorboard's own reader,
     # under its grouped tag at its env step (the first value of a step), none twice

@@ -75,14 +75,17 @@ ROWS = (
                            ("rmappo", "RMAPPO"))
     ),
     *(
-        Row(f"{name}, p = -1", CODES, (f"codes-rules-baselines/cr-{algo}-s0",), budget,
+        Row(f"{name}, p = -1", CODES,
+            tuple(f"codes-rules-baselines/cr-{algo}-s{k}" for k in range(seeds)), budget,
             ("p=-1_r=0", algo.replace("_", "-")), f"ddfg train algo.name={algo} {_CR}",
-            "one seed: an anecdote")
-        for algo, name, budget in (("dcg", "DCG", 1_000_000), ("sopcg", "SOPCG", 1_000_000),
-                                   ("ow_qmix", "OW-QMIX", 1_000_000), ("casec", "CASEC", 1_000_000),
-                                   ("qmix", "QMIX", 500_000), ("cw_qmix", "CW-QMIX", 500_000),
-                                   ("qtran", "QTRAN", 500_000), ("qplex", "QPLEX", 500_000),
-                                   ("rmappo", "RMAPPO", 500_000))
+            "one seed: an anecdote" if seeds == 1 else "")
+        # issue 34: 2 seeds to 1M where the paper's leave the plateau, 1 seed to 500k elsewhere
+        for algo, name, budget, seeds in (
+            ("dcg", "DCG", 1_000_000, 2), ("sopcg", "SOPCG", 1_000_000, 2),
+            ("ow_qmix", "OW-QMIX", 1_000_000, 2), ("casec", "CASEC", 1_000_000, 2),
+            ("vdn", "VDN", 500_000, 1), ("qmix", "QMIX", 500_000, 1),
+            ("cw_qmix", "CW-QMIX", 500_000, 1), ("qtran", "QTRAN", 500_000, 1),
+            ("qplex", "QPLEX", 500_000, 1), ("rmappo", "RMAPPO", 500_000, 1))
     ),
     *(
         Row(f"DDFG on {env} (20k env steps)", "-", (f"envs-20k/{env}",), 20_000, None,

@@ -181,9 +181,13 @@ NOTES = """## Reading the table
   leave it too, and DCG and SOPCG stand above our DDFG at 500k (DDFG reaches 45 by 2M, its
   optimistic Q loss being annealed to the plain MSE over 300k-1M). On the code's rules our
   default DDFG and VDN stay on the plateau, as the paper's VDN does: the paper's ordering is
-  a property of its code's rules, where a capture needs agents that keep catching. The
-  baselines on the code's rules are the like-for-like table; their rows fill in as runs
-  finish.
+  a property of its code's rules, where a capture needs agents that keep catching.
+- **On the code's rules (the like-for-like table) every baseline of ours stays on the
+  plateau** (one seed each so far: DCG, SOPCG, OW-QMIX, CASEC to 1M; VDN, QMIX, CW-QMIX,
+  QTRAN, QPLEX, RMAPPO to 500k), each inside the paper's seed range: the paper's VDN,
+  QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG, OW-QMIX and
+  CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at 926k). Of ours, only
+  DDFG with `recipes/codes-rules.yaml` leaves it there.
 - Two seeds say which methods leave the plateau, not by how much one beats another; one
   seed is an anecdote. "first > 10" is each seed's first evaluation above 10.
 - The learned graph leads the uniform one only where coverage matters (6 factors instead of

@@ -74,6 +74,9 @@ ROWS = (
                            ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
                            ("rmappo", "RMAPPO"))
     ),
+    Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/m-dcg-s0",), 1_000_000,
+        ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
+        "one seed, resumed at 500k (the shipped model's run)"),
     *(
         Row(f"{name}, p = -1", CODES,
             tuple(f"codes-rules-baselines/cr-{algo}-s{k}" for k in range(seeds)), budget,

@@ -186,8 +186,8 @@ NOTES = """## Reading the table
   default DDFG and VDN stay on the plateau, as the paper's VDN does: the paper's ordering is
   a property of its code's rules, where a capture needs agents that keep catching.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
-  plateau** (to 1M: OW-QMIX on 2 seeds, DCG, SOPCG and CASEC on 1 so far; to 500k: VDN,
-  QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the paper's VDN,
+  plateau** (to 1M: OW-QMIX and CASEC on 2 seeds, DCG and SOPCG on 1 so far; to 500k:
+  VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the paper's VDN,
   QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG, OW-QMIX and
   CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at 926k). Of ours, only
   DDFG with `recipes/codes-rules.yaml` leaves it there.

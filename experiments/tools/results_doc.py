@@ -74,7 +74,7 @@ ROWS = (
                            ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
                            ("rmappo", "RMAPPO"))
     ),
-    Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/m-dcg-s0",), 1_000_000,
+    Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/dcg-1m-s0",), 1_000_000,
         ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
         "one seed, resumed at 500k (the shipped model's run)"),
     *(
@@ -187,10 +187,10 @@ NOTES = """## Reading the table
   a property of its code's rules, where a capture needs agents that keep catching.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
   plateau** (to 1M: OW-QMIX and CASEC on 2 seeds, DCG and SOPCG on 1 so far; to 500k:
-  VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the paper's VDN,
-  QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG, OW-QMIX and
-  CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at 926k). Of ours, only
-  DDFG with `recipes/codes-rules.yaml` leaves it there.
+  VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the
+  paper's VDN, QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG,
+  OW-QMIX and CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at
+  926k). Of ours, only DDFG with `recipes/codes-rules.yaml` leaves it there.
 - Two seeds say which methods leave the plateau, not by how much one beats another; one
   seed is an anecdote. "first > 10" is each seed's first evaluation above 10.
 - The learned graph leads the uniform one only where coverage matters (6 factors instead of

@@ -91,7 +91,9 @@ def test_a_learner_killed_three_times_comes_back_with_its_replay(tmp_path):
             assert at_kill[0] - QUEUE_EPISODES - 1 <= last <= at_kill[0] + 20, (at_kill, back)
             # the ring, in order: the newest CAPACITY ids, none missing
             assert n == CAPACITY and first == last - CAPACITY + 1, back
-            assert first >= at_kill[1], (at_kill, back)
+            # the ring on disk ends where the writer got to: its first id is earlier by
+            # as many as it lost at its end (the ring in memory had dropped those for them)
+            assert first >= at_kill[1] - (at_kill[0] - last), (at_kill, back)
             last_seen = last
         # the launcher used its three restarts; the run goes on with the third learner
         assert wait_until(lambda: last_id(mport) > last_seen, 60, 0.2), p.output()

@@ -128,6 +128,28 @@ def enable_compile_cache() -> str | None:
 _COMPILED: dict = {}  # (map_name, max_steps, kwargs) -> (env, reset_where, step, reset_all)
 
 
+def world_state_scale(smax) -> np.ndarray:
+    """float32 [S]: the factor each entry of SMAX's world state is multiplied by (then
+    clipped to [0, 1]) so that all lie in [0, 1] as SMAC's state does. SMAX gives positions
+    in map units (0..32), weapon cooldowns in seconds that keep falling below 0 while a unit
+    holds fire (to -10 within 40 steps) and the unit types as integers (0..5), where its
+    observations are already in [0, 1]; the mixers' hypernetworks read the state and
+    diverged on the raw one (QMIX on 3s5z: Q_tot about 60 within 20k env steps where an
+    episode's return is below 2)."""
+    feats = list(smax.own_features)
+    n_units = smax.num_agents
+    scale = np.ones(n_units * len(feats) + 2 * n_units, np.float32)
+    cooldown = float(np.max(np.asarray(smax.unit_type_weapon_cooldowns)))
+    for name, div in (
+        ("position_x", smax.map_width),
+        ("position_y", smax.map_height),
+        ("weapon_cooldown", cooldown),
+    ):
+        scale[feats.index(name) : n_units * len(feats) : len(feats)] = 1.0 / div
+    scale[n_units * len(feats) + n_units :] = 1.0 / max(1, smax.unit_type_bits - 1)
+    return scale
+
+
 def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
     """The SMAX env and its jitted batch functions, one set per configuration and process
     (jax caches the compilations per function and batch size, so every BatchSMAX of the
@@ -146,11 +168,13 @@ def _compiled(map_name: str, max_steps: int, smax_kwargs: dict):
     agents = list(env.agents)
     n = len(agents)
 
+    world_scale = jnp.asarray(world_state_scale(env._env))
+
     def outputs(obs, state):
         """One env's obs, world state, avail and alive, flattened into one float32 row (one
         host transfer per batch; ``BatchSMAX._take`` splits it)."""
         avail = env.get_avail_actions(state)
-        parts = [obs[a] for a in agents] + [obs["world_state"]]
+        parts = [obs[a] for a in agents] + [jnp.clip(obs["world_state"] * world_scale, 0.0, 1.0)]
         parts += [avail[a] for a in agents] + [state.state.unit_alive[:n]]
         return jnp.concatenate([jnp.ravel(p).astype(jnp.float32) for p in parts])
 

@@ -93,6 +93,29 @@ def test_smax_batch_interface_masks_alive_and_win_rate():
 
 
 @pytest.mark.skipif(not HAVE_JAXMARL, reason=SMAX_SKIP)
+def test_smax_state_lies_in_unit_range_like_smacs():
+    """SMAX's world state has positions in map units and unit types as integers; the mixers'
+    hypernetworks read it (QMIX diverged on the raw one): every entry in [0, 1], the
+    positions still spread over the map."""
+    env = smax()
+    rng = np.random.default_rng(1)
+    obs, state, avail = env.reset()
+    states = [state]
+    for _ in range(40):
+        obs, state, avail, r, term, trunc = env.step((rng.random(avail.shape) * avail).argmax(-1))
+        states.append(state)
+        if (term | trunc).any():
+            obs, state, avail = env.reset(term | trunc)
+            states.append(state)
+    states = np.concatenate(states)
+    assert states.min() >= 0.0 and states.max() <= 1.0
+    # 3m: 6 units x 10 features (health, x, y, cooldown, 6 type bits), teams, types
+    xs = states[:, 1 : 6 * 10 : 10]
+    assert 0.1 < xs[xs > 0].mean() < 0.9 and xs[xs > 0].std() > 0.005
+    assert set(np.unique(states[:, -6:])) <= {0.0, 1.0 / 5, 2.0 / 5, 3.0 / 5, 4.0 / 5, 1.0}
+
+
+@pytest.mark.skipif(not HAVE_JAXMARL, reason=SMAX_SKIP)
 def test_smax_seeding_is_deterministic():
     def run(seed):
         env = smax(seed=seed)

@@ -54,3 +54,66 @@ def test_a_directory_that_is_not_a_hopp_run_is_named(tmp_path):
     d = fake_run(tmp_path, "m", "ddfg", -1.0, [0.0], env="matrix")
     with pytest.raises(ValueError, match="env.name='matrix'"):
         run_key(d)
+
+
+def fake_battle(root, name, algo, won, graph=None, map_name="3s5z", every=20_000):
+    d = root / name
+    d.mkdir()
+    a = {"name": algo, **({"graph_policy": graph} if graph else {})}
+    cfg = {"env": {"name": "smax", "kwargs": {"map_name": map_name}}, "algo": a}
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    with open(d / "metrics.jsonl", "w") as f:
+        for i, w in enumerate(won):
+            rec = {"env_steps": i * every, "wall_time": i, "test_battle_won_mean": w}
+            rec["test_return_mean"] = 100.0  # never the battle table's statistic
+            if graph and i:
+                # the graph drifts from half order 2 to all order 2; entropy falls 2 -> 1
+                o2 = 0.5 + 0.5 * i / (len(won) - 1)
+                rec |= {"factor_order_1": 1 - o2, "factor_order_2": o2, "factor_order_3": 0.0}
+                rec["graph_entropy"] = 2.0 - i / (len(won) - 1)
+            f.write(json.dumps(rec) + "\n")
+    return d
+
+
+def test_battle_runs_get_a_win_rate_table_against_the_papers_smac_runs(tmp_path):
+    from ddfg.analysis.compare import last_share_mean, load_paper
+
+    runs = [
+        fake_battle(tmp_path, "l0", "ddfg", [0.0] * 30 + [0.8] * 21, graph="learned"),
+        fake_battle(tmp_path, "u0", "ddfg", [0.0] * 40 + [0.6] * 11, graph="random"),
+        fake_battle(tmp_path, "q0", "qmix", [0.0] * 45 + [0.9] * 6),
+        fake_battle(tmp_path, "q1", "qmix", [0.0] * 51, map_name="5m_vs_6m"),
+        fake_run(tmp_path, "h0", "ddfg", -1.0, [0.0] * 100),
+    ]
+    assert run_key(runs[0]) == ("smax:3s5z", "ddfg (learned graph)")
+    assert run_key(runs[1]) == ("smax:3s5z", "ddfg (uniform graph)")
+    assert run_key(runs[3]) == ("smax:5m_vs_6m", "qmix")
+    md = report(runs, tmp_path / "out")
+    assert "SMAX (JaxMARL) is not SMAC" in md
+    rows = {
+        tuple(c.strip() for c in line.split("|")[1:3]): line.split("|")
+        for line in md.splitlines()
+        if line.startswith("| ") and line.count("|") == 10
+    }
+    assert ("p=-1_r=0", "ddfg") in rows  # the HO-PP table is still there
+    learned = rows[("3s5z", "ddfg (learned graph)")]
+    # 51 evaluations to 1000k: the last 5% are the last 3 (0.80); first > 0.5 at 600k
+    assert learned[4].strip() == "1000k" and learned[5].strip() == "0.80 ± 0.00"
+    assert learned[8].strip() == "600k"
+    paper = load_paper("3s5z", "ddfg", env="smac")
+    clipped = [[(s, v) for s, v in c if s <= 1_000_000] for c in paper.values()]
+    mean = sum(last_share_mean(c) for c in clipped) / len(clipped)
+    assert learned[6].strip().startswith(f"{mean:.2f} ± ") and learned[7].strip() == "5"
+    # the paper's uniform-graph arm is its DDFG too; QMIX against its QMIX
+    assert rows[("3s5z", "ddfg (uniform graph)")][5].strip() == "0.60 ± 0.00"
+    assert rows[("3s5z", "qmix")][8].strip() == "900k"
+    assert rows[("5m_vs_6m", "qmix")][8].strip() == "never"
+    # DDFG's graph over training, both arms: a tenth, half and all of the budget
+    graph = [line.split("|") for line in md.splitlines() if line.count("|") == 8][2:]
+    at_end = [
+        g for g in graph if g[2].strip() == "ddfg (learned graph)" and g[3].strip() == "1000k"
+    ]
+    assert at_end and at_end[0][5].strip() == "1.000" and at_end[0][7].strip() == "1.000"
+    assert {g[3].strip() for g in graph} == {"100k", "500k", "1000k"}
+    for f in ("report_smax_3s5z.png", "report_smax_5m_vs_6m.png", "report_smax_3s5z_graph.png"):
+        assert (tmp_path / "out" / f).stat().st_size > 10_000

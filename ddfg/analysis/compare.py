@@ -82,13 +82,14 @@ def first_above(curve: Curve, threshold: float) -> int | None:
     return next((s for s, v in curve if v > threshold), None)
 
 
-def run_curve(run_dir: str | Path) -> Curve:
+def run_curve(run_dir: str | Path, metric: str = "test_return_mean") -> Curve:
+    """[(env_steps, metric)] of a run's evaluations (default: the greedy test return)."""
     from ddfg.analysis.plot import eval_points
 
     # a clear error for `ddfg compare` / `ddfg report` and the API alike, not a traceback
     if not (Path(run_dir) / "metrics.jsonl").is_file():
         raise ValueError(f"{run_dir}: no metrics.jsonl (not a run directory)")
-    steps, _, rets = eval_points(run_dir)
+    steps, _, rets = eval_points(run_dir, metric)
     return list(zip(steps, rets))
 
 

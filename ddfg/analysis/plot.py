@@ -13,14 +13,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 from ddfg.records import read_jsonl  # noqa: E402
 
 
-def eval_points(run_dir: str | Path) -> tuple[list[int], list[float], list[float]]:
-    """(env_steps, wall_time, test_return_mean) of every evaluation line of a run."""
+def eval_points(
+    run_dir: str | Path, metric: str = "test_return_mean"
+) -> tuple[list[int], list[float], list[float]]:
+    """(env_steps, wall_time, metric) of every evaluation line of a run (``metric``: an
+    evaluation key, e.g. ``test_battle_won_mean``)."""
     steps, walls, rets = [], [], []
     for rec in read_jsonl(Path(run_dir) / "metrics.jsonl"):
-        if rec.get("test_return_mean") is not None:
+        if rec.get(metric) is not None:
             steps.append(rec["env_steps"])
             walls.append(rec["wall_time"])
-            rets.append(rec["test_return_mean"])
+            rets.append(rec[metric])
     return steps, walls, rets
 
 

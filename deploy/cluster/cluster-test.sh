@@ -39,47 +39,10 @@ bounded() { (( $(left) > 0 )) || fail "time limit of ${LIMIT_S}s reached"; }
 now_ms() { date +%s%3N; }
 secs_since() { python3 -c 'import sys, time; print(f"{time.time() - int(sys.argv[1]) / 1000:.1f}")' "$1"; }
 
-# --- 1. engine (as deploy/compose-test.sh) -------------------------------------------------
-pkgs=()
-docker info >/dev/null 2>&1 || command -v dockerd >/dev/null 2>&1 || pkgs+=(docker.io)
-docker compose version >/dev/null 2>&1 || command -v docker-compose >/dev/null 2>&1 \
-    || pkgs+=(docker-compose)
-if (( ${#pkgs[@]} )); then
-    [[ $(id -u) == 0 ]] || fail "docker is missing and installing ${pkgs[*]} needs root"
-    log "apt-get install ${pkgs[*]}"
-    { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${pkgs[@]}"; } \
-        >/tmp/ddfg-cluster-test-apt.log 2>&1 \
-        || { tail -n 20 /tmp/ddfg-cluster-test-apt.log; fail "apt-get install ${pkgs[*]} failed"; }
-fi
-DOCKERD_PID=
-if ! docker info >/dev/null 2>&1; then
-    DOCKERD_LOG=/tmp/ddfg-cluster-test-dockerd.log
-    log "no docker daemon answers: starting dockerd (log: $DOCKERD_LOG)"
-    setsid dockerd >"$DOCKERD_LOG" 2>&1 </dev/null &
-    DOCKERD_PID=$!
-    for _ in $(seq 60); do
-        docker info >/dev/null 2>&1 && break
-        kill -0 "$DOCKERD_PID" 2>/dev/null || break
-        sleep 1
-    done
-    if ! docker info >/dev/null 2>&1; then
-        echo "cluster-test: dockerd cannot start on this machine; its last log lines:"
-        tail -n 15 "$DOCKERD_LOG" | sed 's/^/    /'
-        kill "$DOCKERD_PID" 2>/dev/null || true
-        exit 1
-    fi
-fi
-if docker compose version >/dev/null 2>&1; then COMPOSE=(docker compose)
-else COMPOSE=(docker-compose); fi
-stop_dockerd() {
-    if [[ -n $DOCKERD_PID && -z ${KEEP_DOCKERD:-} ]]; then
-        kill "$DOCKERD_PID" 2>/dev/null || true
-        for _ in $(seq 20); do kill -0 "$DOCKERD_PID" 2>/dev/null || break; sleep 1; done
-        log "stopped the dockerd this test started (KEEP_DOCKERD=1 keeps it)"
-    fi
-}
+# --- 1. engine (deploy/engine.sh) --------------------------------------------------------
+. deploy/engine.sh
+ensure_engine cluster-test
 trap stop_dockerd EXIT
-log "engine: docker $(docker version -f '{{.Server.Version}}' 2>/dev/null); compose: ${COMPOSE[*]}"
 
 # --- 2. images -----------------------------------------------------------------------------
 tb=$(date +%s)

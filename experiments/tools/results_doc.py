@@ -21,10 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ddfg.analysis.compare import clip, first_above, last_share_mean, load_paper, run_curve
+from ddfg.analysis.report import report
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "experiments" / "results"
 OUT = ROOT / "docs" / "results.md"
+FIGURES = ROOT / "docs" / "figures"
 STATED, CODES = "stated", "the code's"
 
 
@@ -98,6 +100,51 @@ ROWS = (
 )  # fmt: skip
 
 
+# issue 37: SMAX, the SMAC experiment's stand-in; its runs are the study `smax`, one seed each
+SMAX_STUDY = "smax"
+SMAC_COMMON = (
+    "algo.lr_q=0.0005 algo.gamma=0.97 algo.reward_normalisation=false "
+    "eval.every_env_steps=20000 eval.episodes=32"
+)
+SMAX_COMMANDS = (
+    ("ddfg (learned graph)", "ddfg train --config deploy/configs/recipes/smac.yaml "
+     '"env.kwargs={map_name: MAP}" run.total_env_steps=2000000'),
+    ("ddfg (uniform graph)", "ddfg train --config deploy/configs/recipes/smac.yaml "
+     '"env.kwargs={map_name: MAP}" algo.graph_policy=random run.total_env_steps=2000000'),
+    ("qmix, dcg", 'ddfg train algo.name=ALGO env.name=smax "env.kwargs={map_name: MAP}" '
+     f"{SMAC_COMMON} run.total_env_steps=2000000"),
+)  # fmt: skip
+
+
+def smax_section(dirs: dict[str, Path], figures: Path | None = None) -> str:
+    """The SMAX study through ``ddfg report`` (its table and DDFG's graph table), with the
+    commands; ``figures``: copy its figures there as ``report_smax_*.png``. Empty when the
+    study is not committed."""
+    runs = [d for k, d in sorted(dirs.items()) if k.startswith(f"{SMAX_STUDY}/")]
+    if not runs:
+        return ""
+    with tempfile.TemporaryDirectory() as tmp:
+        md = report(runs, tmp).strip()
+        if figures is not None:
+            for png in sorted(Path(tmp).glob("report_smax_*.png")):
+                (figures / png.name).write_bytes(png.read_bytes())
+    names = ", ".join(f"`{Path(r).name}`" for r in runs)
+    commands = "\n".join(f"- {arm}: `{cmd}`" for arm, cmd in SMAX_COMMANDS)
+    return (
+        "## SMAX: the paper's SMAC experiment on JaxMARL's SMAX\n\n"
+        "`run.mode=processes` (2 actors x 16 envs), seed 0, one seed per arm: an anecdote, "
+        f"not a ranking (runs {names} in `experiments/results/{SMAX_STUDY}.tar.gz`). "
+        "Statistic: each run's greedy win rate over its last 5% of evaluations (32 episodes "
+        "every 20k env steps), the paper's SMAC runs of the same map clipped to the same "
+        "budget. Figures: `docs/figures/report_smax_MAP.png`, DDFG's graph "
+        "`report_smax_MAP_graph.png`.\n\n"
+        + md
+        + "\n\nCommands (MAP = 3s5z, 5m_vs_6m):\n\n"
+        + commands
+        + "\n"
+    )
+
+
 def _extract(tmp: Path) -> dict[str, Path]:
     """Every archive unpacked under ``tmp``: ``STUDY/...`` -> its run dir."""
     dirs = {}
@@ -122,7 +169,8 @@ def _firsts(curves: list) -> str:
     return ", ".join("never" if s is None else f"{s / 1000:.0f}k" for s in out) or "-"
 
 
-def render() -> str:
+def render(figures: Path | None = None) -> str:
+    """docs/results.md's text; ``figures``: write the SMAX section's figures there."""
     lines = [
         "# Results",
         "",
@@ -174,7 +222,8 @@ def render() -> str:
                 f"| {_firsts(ours)} | {paper_cell} | {paper_n} "
                 f"| {paper_first} | `{row.command}` | {row.note} |"
             )
-    return "\n".join(lines + ["", NOTES]) + "\n"
+        smax = smax_section(dirs, figures)
+    return "\n".join(lines + ["", NOTES] + (["", smax.rstrip()] if smax else [])) + "\n"
 
 
 NOTES = """## Reading the table
@@ -202,7 +251,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--check", action="store_true", help="exit 1 when docs/results.md is stale")
     args = ap.parse_args(argv)
-    text = render()
+    text = render(None if args.check else FIGURES)
     if args.check:
         same = OUT.exists() and OUT.read_text() == text
         print("docs/results.md is current" if same else "docs/results.md is stale")

@@ -32,3 +32,33 @@ def test_every_row_names_runs_that_are_committed_or_pending():
     for row in results_doc.ROWS:
         for run in row.runs:
             assert run in committed or run in pending, run
+
+
+def test_the_smax_section_is_ddfg_reports_table_with_its_commands(tmp_path):
+    import json
+
+    import yaml
+
+    dirs = {}
+    for name, algo, won in (("smax-3s5z-learned", "ddfg", 0.75), ("smax-3s5z-qmix", "qmix", 0.5)):
+        d = tmp_path / name
+        d.mkdir()
+        a = {"name": algo, **({"graph_policy": "learned"} if algo == "ddfg" else {})}
+        env = {"name": "smax", "kwargs": {"map_name": "3s5z"}}
+        (d / "config.yaml").write_text(yaml.safe_dump({"env": env, "algo": a}))
+        lines = [
+            {"env_steps": i * 20_000, "wall_time": i, "test_battle_won_mean": won * (i > 10)}
+            for i in range(21)
+        ]
+        (d / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+        dirs[f"smax/{name}"] = d
+    dirs["other/x"] = tmp_path / "x"  # another study's run is not SMAX's
+    assert results_doc.smax_section({"other/x": tmp_path / "x"}) == ""
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    md = results_doc.smax_section(dirs, figures)
+    assert md.startswith("## SMAX") and "SMAX (JaxMARL) is not SMAC" in md
+    assert "| 3s5z | ddfg (learned graph) | 1 | 400k | 0.75 ± 0.00 |" in md
+    assert "| 3s5z | qmix | 1 | 400k | 0.50 ± 0.00 |" in md
+    assert "deploy/configs/recipes/smac.yaml" in md and "algo.graph_policy=random" in md
+    assert (figures / "report_smax_3s5z.png").stat().st_size > 10_000

@@ -257,7 +257,8 @@ def _graph_figure(graphs, setting: str, out: Path) -> None:
     for ax in (ax1, ax2):
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:  # a run without graph lines draws nothing
+            ax.legend(fontsize=7)
     fig.suptitle(f"DDFG's graph on {_paper_setting(setting)} ({setting.split(':')[0]})")
     fig.tight_layout()
     fig.savefig(out, dpi=100)

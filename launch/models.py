@@ -18,6 +18,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 import shutil
 from pathlib import Path
 
@@ -54,6 +55,15 @@ def intervals(mean: float, std: float, n: int, check_n: int = 20) -> dict:
     }
 
 
+def wilson(p: float, n: int) -> list[float]:
+    """The 95% Wilson interval of a rate p seen in n trials (sane at 0 and 1, where the
+    normal approximation collapses to a point)."""
+    z2 = Z95**2
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = Z95 * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return [round(max(0.0, centre - half), 3), round(min(1.0, centre + half), 3)]
+
+
 def training_command(stored: dict) -> str:
     """``ddfg train`` with the keys where the run's config differs from the default."""
     from ddfg import config as C
@@ -70,7 +80,9 @@ def training_command(stored: dict) -> str:
         args.append(f"{k}={v if isinstance(v, str) else json.dumps(v)}")  # YAML reads JSON
     if stored["algo"]["name"] != "ddfg":
         args.insert(0, f"algo.name={stored['algo']['name']}")
-    return " ".join(["ddfg train", *sorted(set(args))])
+    if stored["env"]["name"] != "hopp":
+        args.insert(0, f"env.name={stored['env']['name']}")
+    return " ".join(["ddfg train", *(shlex.quote(a) for a in sorted(set(args)))])
 
 
 def rules_of(env: dict) -> str:
@@ -108,10 +120,16 @@ def export(
         m, s = res["test_return_mean"], res["test_return_std"]
         evals[rule] = {"episodes": episodes, "mean": round(m, 2), "std": round(s, 2)}
         evals[rule].update(intervals(m, s, episodes))
+        if res.get("test_battle_won_mean") is not None:  # a battle env: its win rate too
+            w = float(res["test_battle_won_mean"])
+            evals[rule]["win_rate"] = round(w, 3)
+            evals[rule]["win_rate_ci95"] = wilson(w, episodes)
     run_dir = src.parent.parent
-    trained = None
+    trained = trained_wins = None
     if (run_dir / "metrics.jsonl").exists():
         trained = round(last_share_mean(run_curve(run_dir)), 2)
+        wins = run_curve(run_dir, "test_battle_won_mean")
+        trained_wins = round(last_share_mean(wins), 3) if wins else None
     card = {
         "model": out.stem,
         "file": out.name,
@@ -127,6 +145,8 @@ def export(
         "date": dt.datetime.fromtimestamp(src.stat().st_mtime, dt.timezone.utc).date().isoformat(),
         "command": command or training_command(stored),
         "training_last_5pct": trained,
+        **({"training_last_5pct_win_rate": trained_wins} if trained_wins is not None else {}),
+        **({"map": stored["env"]["kwargs"]["map_name"]} if _map(stored) else {}),
         "evaluation": evals,
     }
     text = render_card(card, note)
@@ -139,8 +159,20 @@ def export(
     return out
 
 
+def _map(stored: dict) -> str | None:
+    return (stored["env"].get("kwargs") or {}).get("map_name")
+
+
+def _where(card: dict) -> str:
+    if card["env"] in ("hopp", "pp"):
+        name = "HO-Predator-Prey" if card["env"] == "hopp" else "predator-prey"
+        return f"{name} ({card['rules']} rules), p = {card['penalty']}, r = {card['time_penalty']}"
+    return f"{card['env'].upper()} {card.get('map') or ''}".rstrip()
+
+
 def render_card(card: dict, note: str = "") -> str:
     ev = card["evaluation"]
+    battle = any("win_rate" in e for e in ev.values())
     lines = [
         "---",
         yaml.safe_dump(card, sort_keys=False, default_flow_style=None).strip(),
@@ -148,26 +180,35 @@ def render_card(card: dict, note: str = "") -> str:
         "",
         f"# {card['model']}",
         "",
-        f"{card['algo'].upper()} on HO-Predator-Prey ({card['rules']} rules), p = "
-        f"{card['penalty']}, r = {card['time_penalty']}, seed {card['seed']}, trained to "
+        f"{card['algo'].upper()} on {_where(card)}, seed {card['seed']}, trained to "
         f"{card['env_steps']:,} env steps ({card['date']}) by:",
         "",
         f"    {card['command']}",
         "",
         f"Its run's statistic (mean greedy return over the last 5% of its training "
-        f"evaluations): {card['training_last_5pct']}.",
+        f"evaluations): {card['training_last_5pct']}"
+        + (
+            f"; win rate {card['training_last_5pct_win_rate']}."
+            if card.get("training_last_5pct_win_rate") is not None
+            else "."
+        ),
         "",
         "Greedy evaluation of this file, each env's first episode "
         f"(`ddfg eval --checkpoint models/{card['file']} --episodes N eval.graph=RULE`):",
         "",
-        "| eval.graph | episodes | mean | std | 95% interval of the mean | a 20-episode mean |",
-        "|---|---|---|---|---|---|",
+        "| eval.graph | episodes | mean | std | 95% interval of the mean | a 20-episode mean |"
+        + (" win rate (95% interval) |" if battle else ""),
+        "|---|---|---|---|---|---|" + ("---|" if battle else ""),
     ]
     for rule, e in ev.items():
         what = "sample (ours)" if rule == "sample" else f"{rule} (the paper's code)"
+        wins = ""
+        if battle:
+            lo, hi = e["win_rate_ci95"]
+            wins = f" {e['win_rate']} ({lo} .. {hi}) |"
         lines.append(
             f"| {what} | {e['episodes']} | {e['mean']} | {e['std']} | "
-            f"{e['ci95'][0]} .. {e['ci95'][1]} | {e['check_20'][0]} .. {e['check_20'][1]} |"
+            f"{e['ci95'][0]} .. {e['ci95'][1]} | {e['check_20'][0]} .. {e['check_20'][1]} |" + wins
         )
     if len({(e["mean"], e["std"]) for e in ev.values()}) == 1:
         lines += [

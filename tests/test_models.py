@@ -13,7 +13,7 @@ from PIL import Image
 
 from ddfg import config as C
 from launch.local import train_local
-from launch.models import RULES, card, evaluate, export
+from launch.models import RULES, card, evaluate, export, wilson
 from learner import checkpoint as ckpt
 from tests.algos.helpers import LOCAL_HOPP
 
@@ -81,3 +81,11 @@ def test_export_writes_a_card_its_model_meets(tmp_path):
         assert e["check_20"][0] <= e["ci95"][0] and e["ci95"][1] <= e["check_20"][1]
     with pytest.raises(ValueError, match="never overwritten"):
         export(run / "checkpoints" / "latest.pt", out, episodes=8)
+
+
+def test_a_win_rate_interval_is_wilsons():
+    """At 0 of 20 wins the normal approximation is the point 0; Wilson's interval is not."""
+    assert wilson(0.0, 20) == [0.0, 0.161]
+    assert wilson(1.0, 20) == [0.839, 1.0]
+    lo, hi = wilson(0.5, 100)
+    assert lo == pytest.approx(0.404, abs=1e-3) and hi == pytest.approx(0.596, abs=1e-3)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shlex
 import subprocess
 import sys
 
@@ -87,3 +88,15 @@ def test_local_run_on_a_paper_map_reports_the_win_rate(map_name, tmp_path):
     res = train_local(load_config(None, overrides(map_name, run)))
     assert 0.0 <= res["test_battle_won_mean"] <= 1.0
     assert_finished_with_win_rates(run)
+    if map_name == "5m_vs_6m":  # its model card: the win rate and the command with the map
+        from launch.models import card, export
+
+        out = export(run / "checkpoints" / "latest.pt", tmp_path / "m" / "smax.pt", episodes=8)
+        c = card(out.with_suffix(".md"))
+        assert c["env"] == "smax" and c["map"] == "5m_vs_6m"
+        assert {"env.name=smax", 'env.kwargs={"map_name": "5m_vs_6m"}'} <= set(
+            shlex.split(c["command"])  # a shell command: the dict quoted
+        ), c["command"]
+        for e in c["evaluation"].values():
+            assert e["win_rate_ci95"][0] <= e["win_rate"] <= e["win_rate_ci95"][1]
+        assert "DDFG on SMAX 5m_vs_6m" in out.with_suffix(".md").read_text()

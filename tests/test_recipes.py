@@ -24,3 +24,28 @@ def test_a_recipe_loads_and_sets_what_it_says(path):
         assert cfg.algo.explore_bias_anneal_start == 700_000
         # pessimistic from when the bias stops: it keeps the late policy from reckless catching
         assert (cfg.algo.td_over_late_weight, cfg.algo.td_over_late_start) == (3.0, 700_000)
+    if path.name == "smac.yaml":  # the paper's SMAC column of the released runs
+        assert (cfg.env.name, cfg.env.kwargs["map_name"]) == ("smax", "3s5z")
+        a = cfg.algo
+        assert (a.max_order, a.lr_q, a.gamma, a.gae_lambda, a.lr_graph) == (
+            2,
+            5e-4,
+            0.97,
+            0.95,
+            1e-6,
+        )
+        assert a.td_over_weight == 1.0 and a.td_over_weight_finish is None  # the plain MSE
+        assert not a.reward_normalisation and (cfg.eval.every_env_steps, cfg.eval.episodes) == (
+            20_000,
+            32,
+        )
+
+
+def test_the_smac_recipes_common_part_serves_the_baselines():
+    """Its header's command line for QMIX and DCG: the same settings where they share them."""
+    common = (C.CONFIG_DIR / "recipes" / "smac.yaml").read_text().split("Other algorithms")[1]
+    keys = [w for w in common.split() if "=" in w and not w.startswith("ddfg")]
+    assert "algo.lr_q=0.0005" in keys and "env.name=smax" in keys
+    for algo in ("qmix", "dcg"):
+        cfg = C.load_config(None, [f"algo.name={algo}", *keys])
+        assert (cfg.algo.lr_q, cfg.algo.gamma, cfg.eval.episodes) == (5e-4, 0.97, 32)

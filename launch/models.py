@@ -49,10 +49,12 @@ def intervals(mean: float, std: float, n: int, check_n: int = 20) -> dict:
     falls in (its difference from this mean has variance std^2 (1/check_n + 1/n))."""
     half = Z95 * std / math.sqrt(n)
     check = Z95 * std * math.sqrt(1 / check_n + 1 / n)
-    return {
-        "ci95": [round(mean - half, 2), round(mean + half, 2)],
-        f"check_{check_n}": [round(mean - check, 2), round(mean + check, 2)],
-    }
+
+    # rounded outward: a model that always scores 1.9987 must lie inside its own interval
+    def out(c: float, d: float) -> list[float]:
+        return [math.floor(round((c - d) * 100, 6)) / 100, math.ceil(round((c + d) * 100, 6)) / 100]
+
+    return {"ci95": out(mean, half), f"check_{check_n}": out(mean, check)}
 
 
 def wilson(p: float, n: int) -> list[float]:

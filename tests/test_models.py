@@ -22,12 +22,16 @@ CARDS = sorted(p for p in MODELS.glob("*.md") if p.name != "README.md")
 
 
 def test_the_shipped_models_are_the_ones_the_readme_promises():
-    algos = {card(p)["algo"] for p in CARDS}
-    assert {"ddfg", "dcg"} <= algos, algos  # the default DDFG and the best baseline
+    hopp = {card(p)["algo"] for p in CARDS if card(p)["env"] == "hopp"}
+    assert {"ddfg", "dcg"} <= hopp, hopp  # the default DDFG and the best baseline
     for p in CARDS:
         c = card(p)
-        assert c["penalty"] == -1.0 and c["env"] == "hopp", p
+        if c["env"] == "hopp":
+            assert c["penalty"] == -1.0, p
+        else:  # a battle env's model: its map and win rate on the card
+            assert c["env"] == "smax" and c["map"] and "win_rate" in c["evaluation"]["sample"], p
         assert f"models/{c['file']}" in (MODELS / "README.md").read_text(), p
+        assert f"models/{c['file']}" in (MODELS.parent / "README.md").read_text(), p
 
 
 @pytest.mark.parametrize("path", CARDS, ids=[p.stem for p in CARDS])

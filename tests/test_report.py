@@ -41,7 +41,7 @@ def test_the_report_groups_runs_and_puts_the_papers_beside_them(tmp_path):
     # the paper's seeds pass 10 at 149k, 111k, 287k, 289k: at our 198k budget only two
     assert ddfg[9].strip() == "149k, 111k, never, never"
     vdn = rows[("p=-1_r=0", "vdn")].split("|")
-    assert vdn[5].strip() == "0.0 ± 0.0" and vdn[6].strip() != "-"
+    assert vdn[5].strip() == "0.0" and vdn[6].strip() != "-"  # one seed: no spread
     assert rows[("p=-0.5_r=0", "toy")].split("|")[6].strip() == "-"  # the paper has no toy
     for s in ("p=-1_r=0", "p=-0.5_r=0"):
         assert (tmp_path / "out" / f"report_{s}.png").stat().st_size > 10_000
@@ -98,14 +98,14 @@ def test_battle_runs_get_a_win_rate_table_against_the_papers_smac_runs(tmp_path)
     assert ("p=-1_r=0", "ddfg") in rows  # the HO-PP table is still there
     learned = rows[("3s5z", "ddfg (learned graph)")]
     # 51 evaluations to 1000k: the last 5% are the last 3 (0.80); first > 0.5 at 600k
-    assert learned[4].strip() == "1000k" and learned[5].strip() == "0.80 ± 0.00"
+    assert learned[4].strip() == "1000k" and learned[5].strip() == "0.80"
     assert learned[8].strip() == "600k"
     paper = load_paper("3s5z", "ddfg", env="smac")
     clipped = [[(s, v) for s, v in c if s <= 1_000_000] for c in paper.values()]
     mean = sum(last_share_mean(c) for c in clipped) / len(clipped)
     assert learned[6].strip().startswith(f"{mean:.2f} ± ") and learned[7].strip() == "5"
     # the paper's uniform-graph arm is its DDFG too; QMIX against its QMIX
-    assert rows[("3s5z", "ddfg (uniform graph)")][5].strip() == "0.60 ± 0.00"
+    assert rows[("3s5z", "ddfg (uniform graph)")][5].strip() == "0.60"
     assert rows[("3s5z", "qmix")][8].strip() == "900k"
     assert rows[("5m_vs_6m", "qmix")][8].strip() == "never"
     # DDFG's graph over training, both arms: a tenth, half and all of the budget

@@ -105,6 +105,8 @@ def _paper_algo(label: str) -> str:
 def _stat(row: dict, digits: int = 1) -> str:
     if not row["seeds"]:
         return "-"
+    if row["seeds"] == 1:  # no spread to give: one seed
+        return f"{row['last5_mean']:.{digits}f}"
     return f"{row['last5_mean']:.{digits}f} ± {row['last5_std']:.{digits}f}"
 
 

@@ -58,7 +58,7 @@ def test_the_smax_section_is_ddfg_reports_table_with_its_commands(tmp_path):
     figures.mkdir()
     md = results_doc.smax_section(dirs, figures)
     assert md.startswith("## SMAX") and "SMAX (JaxMARL) is not SMAC" in md
-    assert "| 3s5z | ddfg (learned graph) | 1 | 400k | 0.75 ± 0.00 |" in md
-    assert "| 3s5z | qmix | 1 | 400k | 0.50 ± 0.00 |" in md
+    assert "| 3s5z | ddfg (learned graph) | 1 | 400k | 0.75 |" in md
+    assert "| 3s5z | qmix | 1 | 400k | 0.50 |" in md
     assert "deploy/configs/recipes/smac.yaml" in md and "algo.graph_policy=random" in md
     assert (figures / "report_smax_3s5z.png").stat().st_size > 10_000

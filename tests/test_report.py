@@ -109,7 +109,7 @@ def test_battle_runs_get_a_win_rate_table_against_the_papers_smac_runs(tmp_path)
     assert rows[("3s5z", "qmix")][8].strip() == "900k"
     assert rows[("5m_vs_6m", "qmix")][8].strip() == "never"
     # DDFG's graph over training, both arms: a tenth, half and all of the budget
-    graph = [line.split("|") for line in md.splitlines() if line.count("|") == 8][2:]
+    graph = [line.split("|") for line in md.splitlines() if line.count("|") == 9][2:]
     at_end = [
         g for g in graph if g[2].strip() == "ddfg (learned graph)" and g[3].strip() == "1000k"
     ]

@@ -184,7 +184,13 @@ def _table(kind: Kind, settings, groups, out_dir: Path, max_steps, path) -> str:
     return "\n".join(lines)
 
 
-GRAPH_KEYS = ("factor_order_1", "factor_order_2", "factor_order_3", "graph_entropy")
+GRAPH_KEYS = (
+    "factor_order_1",
+    "factor_order_2",
+    "factor_order_3",
+    "graph_entropy",
+    "graph_ratio_dev",
+)
 
 
 def graph_series(run_dir: str | Path, budget: int | None = None) -> dict[str, Curve]:
@@ -202,13 +208,16 @@ def graph_series(run_dir: str | Path, budget: int | None = None) -> dict[str, Cu
 
 def graph_table(graphs) -> str:
     """Markdown: for each DDFG arm (seeds averaged) its graph at a tenth, half and the end
-    of its budget: the share of factors of each order and the graph policy's entropy."""
+    of its budget: the share of factors of each order, the graph policy's entropy and how
+    far its PPO update moves it."""
     lines = [
-        "DDFG's sampled graphs over training (share of factors by order; the graph policy's "
-        "entropy, averaged over its factors):",
+        "DDFG's sampled graphs over training: the share of the sampled factors by order; the "
+        "graph policy's entropy over the agents alive, averaged over its factors (a uniform "
+        "graph's is ln of the number alive, so it rises as fewer allies die); the mean "
+        "|ratio - 1| of its PPO update (`graph_ratio_dev`: 0 for a graph that never moves).",
         "",
-        "| map | arm | env steps | order 1 | order 2 | order 3 | entropy |",
-        "|---|---|---|---|---|---|---|",
+        "| map | arm | env steps | order 1 | order 2 | order 3 | entropy | ratio dev |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for setting, algo, dirs, budget in graphs:
         runs = [graph_series(d, budget) for d in dirs]
@@ -218,7 +227,8 @@ def graph_table(graphs) -> str:
             for k in GRAPH_KEYS:
                 got = [_at(r[k], at) for r in runs]
                 got = [v for v in got if v is not None]
-                vals.append(f"{sum(got) / len(got):.3f}" if got else "-")
+                fmt = ".1e" if k == "graph_ratio_dev" else ".3f"
+                vals.append(f"{sum(got) / len(got):{fmt}}" if got else "-")
             lines.append(
                 f"| {_paper_setting(setting)} | {algo} | {at / 1000:.0f}k | "
                 + " | ".join(vals)

@@ -19,12 +19,12 @@ import json
 import math
 import os
 import shlex
-import shutil
 from pathlib import Path
 
 import yaml
 
 RULES = ("sample", "topk")
+REPLAY_KEYS = ("q_buffer", "graph_buffer")  # the learner state's episodes, not the model
 Z95 = 1.96  # the normal approximation: 100 episodes
 # keys of a stored config that say where and how a run ran, not what it trained
 _PLACE = ("run.dir", "run.id", "run.progress", "run.actor_resources", "transport.")
@@ -103,22 +103,36 @@ def export(
     command: str | None = None,
     note: str = "",
 ) -> Path:
-    """Copy ``checkpoint`` to ``out`` (NAME.pt) and write its card NAME.md beside it."""
-    from ddfg import config as C
-    from ddfg.analysis.compare import last_share_mean, run_curve
+    """Write ``checkpoint`` without its replay (the Q replay a run may keep in it and the
+    graph policy's on-policy episodes) to ``out`` (NAME.pt), evaluate that file and write
+    its card NAME.md beside it."""
     from learner import checkpoint as ckpt
 
     src, out = Path(checkpoint), Path(out)
     if out.exists():
         raise ValueError(f"{out} exists: a shipped model is never overwritten silently")
     state = ckpt.load(src)
-    if "q_replay" in state.get("learner", {}):
-        raise ValueError(f"{src} holds a Q replay: a model ships weights and config only")
+    state.pop(ckpt.DIGEST, None)
+    for buffer in REPLAY_KEYS:  # a model ships weights, optimiser state and config
+        state["learner"].pop(buffer, None)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model = out.with_name(f".{out.name}.export")
+    ckpt.save_atomic(state, model)
+    try:
+        return _export(state, src, model, out, episodes, command, note)
+    finally:
+        model.unlink(missing_ok=True)
+
+
+def _export(state, src: Path, model: Path, out: Path, episodes, command, note) -> Path:
+    from ddfg import config as C
+    from ddfg.analysis.compare import last_share_mean, run_curve
+
     stored = C.with_defaults(state["config"])  # (keys newer than the run: as it ran)
     counters = state["learner"]["counters"]
     evals = {}
     for rule in RULES:
-        res = evaluate(src, episodes, rule)
+        res = evaluate(model, episodes, rule)
         m, s = res["test_return_mean"], res["test_return_std"]
         evals[rule] = {"episodes": episodes, "mean": round(m, 2), "std": round(s, 2)}
         evals[rule].update(intervals(m, s, episodes))
@@ -135,7 +149,7 @@ def export(
     card = {
         "model": out.stem,
         "file": out.name,
-        "sha256": hashlib.sha256(src.read_bytes()).hexdigest(),
+        "sha256": hashlib.sha256(model.read_bytes()).hexdigest(),
         "algo": stored["algo"]["name"],
         "env": stored["env"]["name"],
         "rules": rules_of(stored["env"]),
@@ -153,10 +167,7 @@ def export(
     }
     text = render_card(card, note)
     # the model and its card appear together, once everything above has worked
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, out)
+    os.replace(model, out)
     out.with_suffix(".md").write_text(text)
     return out
 

@@ -13,7 +13,7 @@ from PIL import Image
 
 from ddfg import config as C
 from launch.local import train_local
-from launch.models import RULES, card, evaluate, export, wilson
+from launch.models import REPLAY_KEYS, RULES, card, evaluate, export, wilson
 from learner import checkpoint as ckpt
 from tests.algos.helpers import LOCAL_HOPP
 
@@ -44,7 +44,7 @@ def test_each_shipped_model_evaluates_inside_its_card(path):
         f"{model} is not the file its card describes"
     )
     state = ckpt.load(model)  # its own digest checks out too
-    assert "q_replay" not in state["learner"]
+    assert not set(REPLAY_KEYS) & set(state["learner"]), model  # weights, not episodes
     assert state["learner"]["counters"]["env_steps"] == c["env_steps"]
     for rule in RULES:
         got = evaluate(model, 20, rule)["test_return_mean"]
@@ -66,6 +66,7 @@ def test_a_shipped_model_renders(tmp_path):
 def test_export_writes_a_card_its_model_meets(tmp_path):
     run = tmp_path / "run"
     extra = [f"run.dir={run}", "run.total_env_steps=300", "algo.n_factors=2"]
+    extra += ["checkpoint.keep_q_buffer=true"]  # the run's checkpoint holds its episodes
     train_local(C.load_config(None, [*LOCAL_HOPP, *extra]))
     # a checkpoint from before a key existed (run.actor_resources) exports as it ran
     state = ckpt.load(run / "checkpoints" / "latest.pt")
@@ -73,6 +74,14 @@ def test_export_writes_a_card_its_model_meets(tmp_path):
     ckpt.save_atomic(state, run / "checkpoints" / "latest.pt")
     out = export(run / "checkpoints" / "latest.pt", tmp_path / "models" / "tiny.pt", episodes=8)
     c = card(out.with_suffix(".md"))
+    # the model is the checkpoint without its replay and on-policy episodes, digest intact
+    assert "q_buffer" in state["learner"]  # (a uniform graph keeps no on-policy episodes)
+    shipped = ckpt.load(out)["learner"]
+    assert (
+        not set(REPLAY_KEYS) & set(shipped) and shipped["counters"] == state["learner"]["counters"]
+    )
+    assert hashlib.sha256(out.read_bytes()).hexdigest() == c["sha256"]
+    assert sorted(p.name for p in out.parent.iterdir()) == ["tiny.md", "tiny.pt"]
     assert c["model"] == "tiny" and c["rules"] == "stated" and c["env_steps"] >= 300
     # the command that trained it: the keys where its config is not the default
     assert c["command"].startswith("ddfg train ")

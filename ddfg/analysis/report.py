@@ -284,12 +284,16 @@ def _figure(series, title: str, ylabel: str, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    drawn = set()  # the paper's runs of one algorithm once (DDFG's arms share them)
     for i, (algo, ours, paper) in enumerate(series):
+        theirs = _paper_algo(algo)
         for curves, style, who in ((ours, "-", "ours"), (paper, "--", "paper")):
             x, mean, lo, hi = _band([c for c in curves.values() if c])
-            if not x:
+            if not x or (who == "paper" and theirs in drawn):
                 continue
-            ax.plot(x, mean, style, color=f"C{i}", lw=1.2, label=f"{algo} {who} (n={len(curves)})")
+            label = f"{algo} ours" if who == "ours" else f"{theirs} paper"
+            drawn |= {theirs} if who == "paper" else set()
+            ax.plot(x, mean, style, color=f"C{i}", lw=1.2, label=f"{label} (n={len(curves)})")
             ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.12 if who == "ours" else 0.06, lw=0)
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{ylabel} (min-max over seeds)")

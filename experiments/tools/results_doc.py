@@ -111,8 +111,10 @@ SMAX_COMMANDS = (
      '"env.kwargs={map_name: MAP}" run.total_env_steps=2000000'),
     ("ddfg (uniform graph)", "ddfg train --config deploy/configs/recipes/smac.yaml "
      '"env.kwargs={map_name: MAP}" algo.graph_policy=random run.total_env_steps=2000000'),
-    ("qmix, dcg, vdn", 'ddfg train algo.name=ALGO env.name=smax "env.kwargs={map_name: MAP}" '
+    ("qmix, dcg", 'ddfg train algo.name=ALGO env.name=smax "env.kwargs={map_name: MAP}" '
      f"{SMAC_COMMON} run.total_env_steps=2000000"),
+    ("vdn (to 1M)", 'ddfg train algo.name=vdn env.name=smax "env.kwargs={map_name: MAP}" '
+     f"{SMAC_COMMON} run.total_env_steps=1000000"),
 )  # fmt: skip
 
 

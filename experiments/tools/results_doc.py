@@ -113,8 +113,6 @@ SMAX_COMMANDS = (
      '"env.kwargs={map_name: MAP}" algo.graph_policy=random run.total_env_steps=2000000'),
     ("qmix, dcg", 'ddfg train algo.name=ALGO env.name=smax "env.kwargs={map_name: MAP}" '
      f"{SMAC_COMMON} run.total_env_steps=2000000"),
-    ("vdn (to 1M)", 'ddfg train algo.name=vdn env.name=smax "env.kwargs={map_name: MAP}" '
-     f"{SMAC_COMMON} run.total_env_steps=1000000"),
 )  # fmt: skip
 
 

@@ -83,7 +83,7 @@ def training_command(stored: dict) -> str:
     if stored["algo"]["name"] != "ddfg":
         args.insert(0, f"algo.name={stored['algo']['name']}")
     if stored["env"]["name"] != "hopp":
-        args.insert(0, f"env.name={stored['env']['name']}")
+        args.append(f"env.name={stored['env']['name']}")  # (sorted below)
     return " ".join(["ddfg train", *(shlex.quote(a) for a in sorted(set(args)))])
 
 
@@ -162,7 +162,7 @@ def _export(state, src: Path, model: Path, out: Path, episodes, command, note) -
         "command": command or training_command(stored),
         "training_last_5pct": trained,
         **({"training_last_5pct_win_rate": trained_wins} if trained_wins is not None else {}),
-        **({"map": stored["env"]["kwargs"]["map_name"]} if _map(stored) else {}),
+        **({"map": _map(stored)} if _map(stored) else {}),
         "evaluation": evals,
     }
     text = render_card(card, note)

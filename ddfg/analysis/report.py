@@ -292,7 +292,8 @@ def _figure(series, title: str, ylabel: str, out: Path) -> None:
             if not x or (who == "paper" and theirs in drawn):
                 continue
             label = f"{algo} ours" if who == "ours" else f"{theirs} paper"
-            drawn |= {theirs} if who == "paper" else set()
+            if who == "paper":
+                drawn.add(theirs)
             ax.plot(x, mean, style, color=f"C{i}", lw=1.2, label=f"{label} (n={len(curves)})")
             ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.12 if who == "ours" else 0.06, lw=0)
     ax.set_xlabel("env steps")

@@ -102,6 +102,10 @@ class DDFGSettings(MaxPlusSettings):
     at the one max-plus picks without that factor, standardised over the batch; a factor
     whose agents need no coordination, or that repeats a set another factor already holds,
     changes little and scores about 0; recipes/learned-graph.yaml)."""
+    symmetric_pairs: bool = False
+    """Order-2 factors as DCG's symmetric payoffs: the mean of the head on (i, j) and on
+    (j, i), rank 2K (``FactorHeads(symmetric=True)``); false: the head on the agents in
+    ascending index order, rank K."""
     cp_root: bool = True
     """Signed k-th root on each CP slot of an order-k head (payoffs on the utilities'
     scale from the start); false: raw rank-1 products (the code behind the paper's curves)."""
@@ -178,7 +182,14 @@ class DDFGPolicy(RecurrentPolicy):
         self.rnn = AgentRNN.of(a, spec)
         max_order = 2 if self.kind == "full" else (1 if self.kind == "none" else a.max_order)
         self.max_order = max_order
-        self.heads = FactorHeads(a.hidden_dim, spec.n_actions, max_order, a.cp_rank, root=a.cp_root)
+        self.heads = FactorHeads(
+            a.hidden_dim,
+            spec.n_actions,
+            max_order,
+            a.cp_rank,
+            root=a.cp_root,
+            symmetric=a.symmetric_pairs,
+        )
         if self.kind == "full":
             self.register_buffer("fixed_adj", full_pairwise(N), persistent=False)
             self.n_factors = self.fixed_adj.shape[1]

@@ -27,18 +27,18 @@ def test_yaml_sets_dcg_defaults():
 
 
 def _pair(symmetric=True):
-    """dcg and ddfg(full, mean scaling, 8 rounds, the plain MSE Q loss of DCG) holding the
-    same weights."""
+    """dcg and ddfg(full, mean scaling, 8 rounds, the plain MSE Q loss of DCG, its symmetric
+    payoffs through ``algo.symmetric_pairs``) holding the same weights."""
     torch.manual_seed(0)
     dcg, batch = tiny_batch(C.load_config(None, TINY + ["algo.name=dcg"]))
     cfg = C.load_config(
         None,
-        TINY + ["algo.graph_policy=full", "algo.maxplus_iterations=8", "algo.td_over_weight=1"],
+        TINY
+        + ["algo.graph_policy=full", "algo.maxplus_iterations=8", "algo.td_over_weight=1"]
+        + [f"algo.symmetric_pairs={str(symmetric).lower()}"],
     )
     assert cfg.algo.qtot_scaling == "mean"
     ddfg = build(cfg, env_spec(cfg))
-    for net in (ddfg.net, ddfg.target):
-        net.heads.symmetric = symmetric
     # larger weights than the 0.01-gain init, so that the payoffs matter in max-plus
     with torch.no_grad():
         for p in dcg.net.heads.parameters():
@@ -71,7 +71,6 @@ def test_dcg_equals_ddfg_on_the_full_graph_with_dcg_scaling():
     outs = []
     for algo in (dcg, ddfg):
         pol = algo.make_policy()
-        pol.heads.symmetric = True  # ddfg's policy is built fresh: switch it on there too
         outs.append(
             pol.act(
                 obs,

@@ -24,6 +24,7 @@ algo:
   entropy_coef: 0.01         # weight of the graph policy's entropy bonus
   graph_advantage: value     # a factor is rewarded for: value (paper: GAE of Q_j - V_j) | marginal (Q_tot of the greedy choice with it minus without it)
   graph_draws: replacement   # a factor's Dmax agents: replacement (paper: orders 1..Dmax) | distinct (always Dmax)
+  symmetric_pairs: false    # true: order-2 payoffs (f_ij + f_ji) / 2, DCG's (rank 2K)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
   td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)

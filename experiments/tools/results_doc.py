@@ -76,6 +76,10 @@ ROWS = (
                            ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
                            ("rmappo", "RMAPPO"))
     ),
+    Row("DDFG, CP rank 2, plain MSE, p = -1", STATED, ("cp-rank/r2mse-s0",), 500_000,
+        ("p=-1_r=0", "ddfg"),
+        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
+        "one seed: an anecdote (experiments/log.md §11)"),
     Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/dcg-1m-s0",), 1_000_000,
         ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
         "one seed, resumed at 500k (the shipped model's run)"),

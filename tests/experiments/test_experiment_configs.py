@@ -29,6 +29,14 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         same = {"late_switch_return": None, "late_switch_evals": 10}
         assert {**cfg.to_dict()["algo"], **same} == rules.to_dict()["algo"]
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
+    if path.name == "rank2-codes-rules.yaml":  # the recipe at CP rank 2, the plain MSE early
+        rules = C.load_config(str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml"), [])
+        a, r = cfg.algo, rules.algo
+        assert a.cp_rank == 2 and (a.td_over_weight, a.td_over_weight_finish) == (1.0, None)
+        late = ("td_over_late_weight", "td_over_late_start", "explore_bias_std")
+        late += ("explore_bias_anneal_start", "explore_bias_anneal_steps")
+        assert [getattr(a, k) for k in late] == [getattr(r, k) for k in late]
+        assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "teams.yaml":
         assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3
 

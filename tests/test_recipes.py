@@ -20,7 +20,9 @@ def test_a_recipe_loads_and_sets_what_it_says(path):
     if path.name == "codes-rules.yaml":
         assert (cfg.env.catch_neighbourhood, cfg.env.mask_occupied) == (4, False)
         assert cfg.algo.explore_bias_std == 3.0
-        assert cfg.algo.td_over_anneal_start + cfg.algo.td_over_anneal_steps == 500_000
+        # rank 2 and the plain MSE until the late phase (the rank-1 recipe: optimistic early)
+        assert cfg.algo.cp_rank == 2
+        assert (cfg.algo.td_over_weight, cfg.algo.td_over_weight_finish) == (1.0, None)
         assert cfg.algo.explore_bias_anneal_start == 700_000
         # pessimistic from when the bias stops: it keeps the late policy from reckless catching
         assert (cfg.algo.td_over_late_weight, cfg.algo.td_over_late_start) == (3.0, 700_000)

@@ -1,5 +1,7 @@
-# The recipe ddfg/configs/recipes/codes-rules.yaml with its late phase tied to the greedy
-# return instead of a fixed 700k: the bias stops and the pessimistic loss starts at the first
+# The rank-1 codes-rules recipe (ddfg/configs/recipes/codes-rules.yaml as it was before
+# its CP rank 2, log §11: the defaults' rank 1 and optimistic loss) with its late phase
+# tied to the greedy return instead of a fixed 700k: the bias stops and the pessimistic
+# loss starts at the first
 # evaluation from 700k on at which the last 10 evaluations average >= 20
 # (experiments/log.md §4.12). On seeds 0 and 1
 # that is where codes-rules.yaml switched anyway (716k and 700k in their runs: 14.4 and 26.9

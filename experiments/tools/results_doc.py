@@ -53,11 +53,21 @@ ROWS = (
         ("p=-0.5_r=0", "ddfg"), "ddfg train env.penalty=-0.5 run.seed=2"),
     Row("DDFG, default config, p = 0", STATED, ("default-2m/dp0-s2",), 200_000,
         ("p=0_r=0", "ddfg"), "ddfg train env.penalty=0 run.seed=2"),
-    Row("DDFG, `recipes/codes-rules.yaml`, p = -1", CODES,
+    Row("DDFG, the codes-rules recipe at CP rank 1 (its first version), p = -1", CODES,
         ("codes-rules/p700-4-s0", "codes-rules/p700-4-s1", "codes-rules/cr-s2"), 2_000_000,
         ("p=-1_r=0", "ddfg"),
-        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K",
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K "
+        "algo.cp_rank=1 algo.td_over_weight=0.1 algo.td_over_weight_finish=1 "
+        "algo.td_over_anneal_start=300000 algo.td_over_anneal_steps=200000",
         "seeds 0, 1 branched at 700k from the runs the recipe was found on; seed 2 from scratch"),
+    Row("DDFG, `recipes/codes-rules.yaml` (CP rank 2), p = -1", CODES,
+        ("cp-rank/cand-cr-s3", "cp-rank/cand-cr-s4"), 1_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K",
+        "seeds 3, 4: no run on these rules used them (experiments/log.md §11)"),
+    Row("DDFG, `recipes/codes-rules.yaml` (CP rank 2), p = -1, to 2M", CODES,
+        ("cp-rank/cand-cr-s3",), 2_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=3",
+        "seed 4 stopped at 1.02M (resumes); one seed"),
     Row("DDFG, default config, p = -1", CODES, ("codes-rules/ddfg4-s0",), 500_000,
         ("p=-1_r=0", "ddfg"), f"ddfg train {_CR}", "stays on the never-catch plateau"),
     Row("DDFG, learned graph (`recipes/learned-graph.yaml`: 6 factors, positions)", STATED,
@@ -238,8 +248,14 @@ NOTES = """## Reading the table
   optimistic Q loss being annealed to the plain MSE over 300k-1M). On the code's rules our
   default DDFG and VDN stay on the plateau, as the paper's VDN does: the paper's ordering is
   a property of its code's rules, where a capture needs agents that keep catching.
+- **DDFG's CP rank decides whether the plain MSE leaves the plateau.** At rank 1 (the
+  default, the paper's code) a pair's table a(u_i) b(u_j) cannot hold "both catch: good,
+  one: bad", and DDFG needs the optimistic loss; at rank 2 (`algo.cp_rank=2`) the paper's
+  plain MSE takes it off the plateau on the stated rules (50.3 at 500k, one seed; DCG's
+  symmetric pair tables are rank 2 too), and the codes-rules recipe needs no optimism
+  (experiments/log.md §11).
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
-  plateau** (to 1M: OW-QMIX and CASEC on 2 seeds, DCG and SOPCG on 1 so far; to 500k:
+  plateau** (to 1M: OW-QMIX, CASEC and DCG on 2 seeds, SOPCG on 1 so far; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the
   paper's VDN, QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG,
   OW-QMIX and CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at

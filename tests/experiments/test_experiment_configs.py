@@ -14,6 +14,14 @@ from ddfg import config as C
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "experiments" / "configs"
 EXPERIMENTS = sorted(CONFIGS.glob("*.yaml"))
+# the shipped recipes/codes-rules.yaml as it was at CP rank 1 (its header says so)
+RANK1 = [
+    "algo.cp_rank=1",
+    "algo.td_over_weight=0.1",
+    "algo.td_over_weight_finish=1",
+    "algo.td_over_anneal_start=300000",
+    "algo.td_over_anneal_steps=200000",
+]
 
 
 def test_the_experiments_folder_is_found():
@@ -23,19 +31,14 @@ def test_the_experiments_folder_is_found():
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.name)
 def test_an_experiment_config_loads_and_sets_what_it_says(path):
     cfg = C.load_config(str(path), [])
-    if path.name == "codes-rules-switch.yaml":  # the shipped recipe, its late phase tied
-        rules = C.load_config(str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml"), [])
+    if path.name == "codes-rules-switch.yaml":  # the rank-1 recipe, its late phase tied
+        recipe = C.CONFIG_DIR / "recipes" / "codes-rules.yaml"
+        header = " ".join(x.lstrip("# ") for x in recipe.read_text().splitlines() if x[:1] == "#")
+        assert all(k in header.split() for k in RANK1)  # the recipe names its rank-1 version
+        rules = C.load_config(str(recipe), RANK1)
         assert (cfg.algo.late_switch_return, cfg.algo.late_switch_evals) == (20.0, 10)
         same = {"late_switch_return": None, "late_switch_evals": 10}
         assert {**cfg.to_dict()["algo"], **same} == rules.to_dict()["algo"]
-        assert cfg.to_dict()["env"] == rules.to_dict()["env"]
-    if path.name == "rank2-codes-rules.yaml":  # the recipe at CP rank 2, the plain MSE early
-        rules = C.load_config(str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml"), [])
-        a, r = cfg.algo, rules.algo
-        assert a.cp_rank == 2 and (a.td_over_weight, a.td_over_weight_finish) == (1.0, None)
-        late = ("td_over_late_weight", "td_over_late_start", "explore_bias_std")
-        late += ("explore_bias_anneal_start", "explore_bias_anneal_steps")
-        assert [getattr(a, k) for k in late] == [getattr(r, k) for k in late]
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "teams.yaml":
         assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3

@@ -292,7 +292,17 @@ def cmd_report(args) -> int:
     from ddfg.analysis.compare import PAPER_CURVES
     from ddfg.analysis.report import report
 
-    md = report(args.run_dirs, args.out, max_steps=args.max_steps, path=args.curves or PAPER_CURVES)
+    dirs, labels = [], {}
+    for arg in args.run_dirs:  # LABEL=RUN_DIR names an arm; a dir whose name has "=" stays one
+        label, sep, d = arg.partition("=")
+        if sep and label and not Path(arg).exists():
+            labels[d] = label
+        else:
+            d = arg
+        dirs.append(d)
+    md = report(
+        dirs, args.out, max_steps=args.max_steps, path=args.curves or PAPER_CURVES, labels=labels
+    )
     print(md, end="")
     print(f"wrote {args.out}/report.md and its figures")
     return 0
@@ -414,7 +424,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser(
         "report", help="the paper's table and figures: runs by algorithm and setting"
     )
-    rp.add_argument("run_dirs", nargs="+")
+    rp.add_argument(
+        "run_dirs",
+        nargs="+",
+        metavar="[LABEL=]RUN_DIR",
+        help="a run; LABEL= groups it under that name instead of its algorithm",
+    )
     rp.add_argument("--out", required=True, help="folder for report.md and report_<setting>.png")
     rp.add_argument("--max-steps", type=int, default=None, help="clip every curve here")
     rp.add_argument("--curves", default=None, help="the paper's curves (csv.gz)")

@@ -117,3 +117,37 @@ def test_battle_runs_get_a_win_rate_table_against_the_papers_smac_runs(tmp_path)
     assert {g[3].strip() for g in graph} == {"100k", "500k", "1000k"}
     for f in ("report_smax_3s5z.png", "report_smax_5m_vs_6m.png", "report_smax_3s5z_graph.png"):
         assert (tmp_path / "out" / f).stat().st_size > 10_000
+
+
+def test_the_codes_rules_are_their_own_setting_against_the_same_papers_runs(tmp_path):
+    stated = fake_run(tmp_path, "s0", "ddfg", -1.0, [0.0] * 80 + [40.0] * 20)
+    codes = fake_run(tmp_path, "c0", "ddfg", -1.0, [0.0] * 100)
+    cfg = yaml.safe_load((codes / "config.yaml").read_text())
+    cfg["env"] |= {"catch_neighbourhood": 4, "mask_occupied": False}
+    (codes / "config.yaml").write_text(yaml.safe_dump(cfg))
+    assert run_key(stated) == ("p=-1_r=0", "ddfg")
+    assert run_key(codes) == ("p=-1_r=0_codes-rules", "ddfg")
+    md = report([stated, codes], tmp_path / "out")
+    rows = {line.split("|")[1].strip(): line.split("|") for line in md.splitlines()[2:]}
+    assert (
+        rows["p=-1_r=0"][5].strip() == "40.0" and rows["p=-1_r=0_codes-rules"][5].strip() == "0.0"
+    )
+    # both beside the paper's 4 DDFG seeds at p = -1
+    assert rows["p=-1_r=0"][7].strip() == rows["p=-1_r=0_codes-rules"][7].strip() == "4"
+    assert (tmp_path / "out" / "report_p=-1_r=0_codes-rules.png").exists()
+
+
+def test_labels_split_one_algorithms_runs_into_arms_each_beside_the_papers(tmp_path, capsys):
+    from launch.cli import main
+
+    a = fake_run(tmp_path, "a0", "ddfg", -1.0, [0.0] * 80 + [40.0] * 20)
+    b = fake_run(tmp_path, "b0", "ddfg", -1.0, [0.0] * 100)
+    odd = fake_run(tmp_path, "x=1", "vdn", -1.0, [0.0] * 100)  # a dir named with "="
+    assert (
+        main(["report", f"ddfg (recipe)={a}", str(b), str(odd), "--out", str(tmp_path / "o")]) == 0
+    )
+    md = (tmp_path / "o" / "report.md").read_text()
+    rows = {line.split("|")[2].strip(): line.split("|") for line in md.splitlines()[2:]}
+    assert set(rows) == {"ddfg (recipe)", "ddfg", "vdn"}
+    assert rows["ddfg (recipe)"][5].strip() == "40.0" and rows["ddfg"][5].strip() == "0.0"
+    assert rows["ddfg (recipe)"][7].strip() == "4"  # the paper's DDFG runs beside the arm

@@ -90,11 +90,28 @@ def run_key(run_dir: str | Path) -> tuple[str, str]:
             f"{run_dir}: env.name={env.get('name')!r}; the report covers hopp, smax and smac runs"
         )
     setting = f"p={_num(float(env['penalty']))}_r={_num(float(env['time_penalty']))}"
-    return setting, name
+    return setting + _rules(env), name
+
+
+def _rules(env: dict) -> str:
+    """The setting's suffix for HO-PP's catch rules: none for the paper's stated ones (catch
+    from the 8 neighbouring cells, occupied cells masked: the env's defaults),
+    ``_codes-rules`` for those of the code behind its curves, else both settings named."""
+    n = int(env.get("catch_neighbourhood", 8))
+    masked = bool(env.get("mask_occupied", True))
+    if (n, masked) == (8, True):
+        return ""
+    if (n, masked) == (4, False):
+        return "_codes-rules"
+    return f"_catch{n}_{'masked' if masked else 'unmasked'}"
 
 
 def _paper_setting(setting: str) -> str:
-    return setting.split(":", 1)[1] if ":" in setting else setting
+    """The paper's name of a setting: a battle env's map; HO-PP's ``p=P_r=R`` (the paper's
+    runs are one set whatever rules ours ran under)."""
+    if ":" in setting:
+        return setting.split(":", 1)[1]
+    return "_".join(setting.split("_")[:2])
 
 
 def _paper_algo(label: str) -> str:
@@ -120,14 +137,19 @@ def report(
     *,
     max_steps: int | None = None,
     path: str | Path = PAPER_CURVES,
+    labels: dict[str, str] | None = None,
 ) -> str:
     """Write ``report.md`` and ``report_<setting>.png`` into ``out_dir`` (a battle setting's
     ``:`` as ``_``; DDFG's graph on a battle map in ``report_<setting>_graph.png``); returns
     the markdown. ``max_steps``: clip every curve there (default: each group's shortest
-    run)."""
+    run). ``labels``: run dir -> its arm's name in place of the algorithm (runs of one
+    algorithm under two configs, e.g. ``"ddfg (recipe)"``); the paper's runs beside it are
+    those of the name before `` (``."""
+    labels = {str(Path(k)): v for k, v in (labels or {}).items()}
     groups: dict[tuple[str, str], list[Path]] = {}
     for d in run_dirs:
-        groups.setdefault(run_key(d), []).append(Path(d))
+        setting, algo = run_key(d)
+        groups.setdefault((setting, labels.get(str(Path(d)), algo)), []).append(Path(d))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = []

@@ -20,6 +20,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
+
 from ddfg.analysis.compare import clip, first_above, last_share_mean, load_paper, run_curve
 from ddfg.analysis.report import report
 
@@ -112,6 +114,117 @@ ROWS = (
         for env in ("pursuit", "mpe_spread", "lbf", "rware")
     ),
 )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm of a `ddfg report` table: its name there (the paper's runs beside it: those of
+    the name before " ("), its runs (STUDY/NAME) and the command that made them."""
+
+    label: str
+    runs: tuple[str, ...]
+    command: str
+    packed_without_config: bool = False  # its runs' archive predates packing config.yaml
+
+
+# what `ddfg report` reads of a config.yaml, for runs packed without one: their command's
+PACKED_WITHOUT_CONFIG = {"env": {"name": "hopp", "penalty": -1.0, "time_penalty": 0.0}}
+
+
+# issue 34, item 4: the two HO-PP tables through `ddfg report`, p = -1, r = 0; each arm at
+# the budget of its shortest run
+_RECIPE = "ddfg train --config deploy/configs/recipes/codes-rules.yaml"
+CODES_ARMS = (
+    Arm(
+        "ddfg (recipes/codes-rules.yaml)",
+        ("cp-rank/cand-cr-s3", "cp-rank/cand-cr-s4"),
+        f"{_RECIPE} run.seed=K run.total_env_steps=2000000",
+    ),
+    Arm(
+        "ddfg (default config)",
+        ("codes-rules/ddfg4-s0",),
+        f"ddfg train {_CR} run.total_env_steps=500000",
+    ),
+    *(
+        Arm(
+            algo,
+            tuple(f"codes-rules-baselines/cr-{algo}-s{k}" for k in range(seeds)),
+            f"ddfg train algo.name={algo} {_CR} run.seed=K run.total_env_steps={budget}",
+        )
+        for algo, budget, seeds in (
+            ("dcg", 1_000_000, 2),
+            ("sopcg", 1_000_000, 2),
+            ("ow_qmix", 1_000_000, 2),
+            ("casec", 1_000_000, 2),
+            ("vdn", 500_000, 1),
+            ("qmix", 500_000, 1),
+            ("cw_qmix", 500_000, 1),
+            ("qtran", 500_000, 1),
+            ("qplex", 500_000, 1),
+            ("rmappo", 500_000, 1),
+        )
+    ),
+)
+_GRID = "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml"
+STATED_ARMS = (
+    Arm("ddfg (default config)", tuple(f"default-2m/ann-s{k}" for k in range(4)),
+        "ddfg train run.seed=K", packed_without_config=True),
+    Arm("ddfg (recipes/codes-rules.yaml)", ("cp-rank/st-rec-s0", "cp-rank/st-rec-s1"),
+        f"{_RECIPE} env.catch_neighbourhood=8 env.mask_occupied=true run.seed=K "
+        "run.total_env_steps=2000000"),
+    Arm("ddfg (grid, default config)", ("report-small/hopp-small/ddfg-s0",
+                                       "report-small/hopp-small/ddfg-s1"), _GRID),
+    *(
+        Arm(algo, (f"report-small/hopp-small/{algo}-s0", f"report-small/hopp-small/{algo}-s1"),
+            _GRID)
+        for algo in ("dcg", "sopcg", "cw_qmix", "vdn", "qmix", "rmappo")
+    ),
+    Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
+        "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
+)  # fmt: skip
+HOPP_TABLES = (
+    ("The like-for-like table: the code's rules", "codes-rules", CODES_ARMS),
+    ("The stated rules", "stated", STATED_ARMS),
+)
+
+
+def hopp_section(
+    title: str, name: str, arms, dirs: dict[str, Path], figures: Path | None = None
+) -> str:
+    """One HO-PP table through ``ddfg report`` with its commands; ``figures``: its figure
+    there as ``results_hopp_NAME.png``. Arms whose runs are not committed are left out;
+    empty when none is."""
+    labels = {}
+    for arm in arms:
+        labels |= {str(dirs[r]): arm.label for r in arm.runs if r in dirs}
+        for r in arm.runs:
+            cfg = dirs[r] / "config.yaml" if r in dirs else None
+            if arm.packed_without_config and cfg and not cfg.exists():  # (a temporary copy)
+                algo = {"algo": {"name": arm.label.split(" (")[0]}}
+                cfg.write_text(yaml.safe_dump(PACKED_WITHOUT_CONFIG | algo))
+    if not labels:
+        return ""
+    with tempfile.TemporaryDirectory() as tmp:
+        md = report(list(labels), tmp, labels=labels).strip()
+        pngs = sorted(Path(tmp).glob("report_p=*.png"))
+        if figures is not None and len(pngs) == 1:
+            (figures / f"results_hopp_{name}.png").write_bytes(pngs[0].read_bytes())
+    shown = [a for a in arms if any(r in dirs for r in a.runs)]
+    commands = "\n".join(
+        f"- {a.label}: `{a.command}` (runs "
+        + ", ".join(f"`{r}`" for r in a.runs if r in dirs)
+        + ")"
+        for a in shown
+    )
+    return (
+        f"## {title} (`ddfg report`)\n\n"
+        "p = -1, r = 0, each arm at the budget of its shortest run, the paper's runs clipped "
+        f"to the same budget. Figure: `docs/figures/results_hopp_{name}.png`.\n\n"
+        + md
+        + "\n\nCommands (runs in `experiments/results/STUDY.tar.gz`):\n\n"
+        + commands
+        + "\n"
+    )
 
 
 # issue 37: SMAX, the SMAC experiment's stand-in; its runs are the study `smax`, one seed each
@@ -236,8 +349,10 @@ def render(figures: Path | None = None) -> str:
                 f"| {_firsts(ours)} | {paper_cell} | {paper_n} "
                 f"| {paper_first} | `{row.command}` | {row.note} |"
             )
+        hopp = [hopp_section(t, n, arms, dirs, figures) for t, n, arms in HOPP_TABLES]
         smax = smax_section(dirs, figures)
-    return "\n".join(lines + ["", NOTES] + (["", smax.rstrip()] if smax else [])) + "\n"
+    extra = [x.rstrip() for x in (*hopp, smax) if x]
+    return "\n".join(lines + ["", NOTES] + [y for x in extra for y in ("", x)]) + "\n"
 
 
 NOTES = """## Reading the table

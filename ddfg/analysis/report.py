@@ -306,16 +306,21 @@ def _figure(series, title: str, ylabel: str, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    drawn = set()  # the paper's runs of one algorithm once (DDFG's arms share them)
+    # the paper's runs of one algorithm once (DDFG's arms share them), clipped to the
+    # longest budget among the arms that share them
+    longest: dict[str, int] = {}
+    for i, (algo, _, paper) in enumerate(series):
+        reach = max((c[-1][0] for c in paper.values() if c), default=-1)
+        j = longest.get(_paper_algo(algo))
+        if j is None or reach > max((c[-1][0] for c in series[j][2].values() if c), default=-1):
+            longest[_paper_algo(algo)] = i
     for i, (algo, ours, paper) in enumerate(series):
         theirs = _paper_algo(algo)
         for curves, style, who in ((ours, "-", "ours"), (paper, "--", "paper")):
             x, mean, lo, hi = _band([c for c in curves.values() if c])
-            if not x or (who == "paper" and theirs in drawn):
+            if not x or (who == "paper" and longest[theirs] != i):
                 continue
             label = f"{algo} ours" if who == "ours" else f"{theirs} paper"
-            if who == "paper":
-                drawn.add(theirs)
             ax.plot(x, mean, style, color=f"C{i}", lw=1.2, label=f"{label} (n={len(curves)})")
             ax.fill_between(x, lo, hi, color=f"C{i}", alpha=0.12 if who == "ours" else 0.06, lw=0)
     ax.set_xlabel("env steps")

@@ -67,9 +67,14 @@ ROWS = (
         "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K",
         "seeds 3, 4: no run on these rules used them (experiments/log.md §11)"),
     Row("DDFG, `recipes/codes-rules.yaml` (CP rank 2), p = -1, to 2M", CODES,
-        ("cp-rank/cand-cr-s3",), 2_000_000, ("p=-1_r=0", "ddfg"),
-        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=3",
-        "seed 4 stopped at 1.02M (resumes); one seed"),
+        ("cp-rank/cand-cr-s3", "cp-rank/cand-cr-s4"), 2_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K",
+        "seeds 3, 4: no run on these rules used them"),
+    Row("DDFG, `recipes/codes-rules.yaml` on the stated rules, p = -1", STATED,
+        ("cp-rank/st-rec-s0",), 1_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config deploy/configs/recipes/codes-rules.yaml "
+        "env.catch_neighbourhood=8 env.mask_occupied=true run.seed=0",
+        "one seed; 49.4 at 500k; falls from 50 to 45 when its late phase starts at 700k"),
     Row("DDFG, default config, p = -1", CODES, ("codes-rules/ddfg4-s0",), 500_000,
         ("p=-1_r=0", "ddfg"), f"ddfg train {_CR}", "stays on the never-catch plateau"),
     Row("DDFG, learned graph (`recipes/learned-graph.yaml`: 6 factors, positions)", STATED,
@@ -169,9 +174,9 @@ _GRID = "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml"
 STATED_ARMS = (
     Arm("ddfg (default config)", tuple(f"default-2m/ann-s{k}" for k in range(4)),
         "ddfg train run.seed=K", packed_without_config=True),
-    Arm("ddfg (recipes/codes-rules.yaml)", ("cp-rank/st-rec-s0", "cp-rank/st-rec-s1"),
-        f"{_RECIPE} env.catch_neighbourhood=8 env.mask_occupied=true run.seed=K "
-        "run.total_env_steps=2000000"),
+    Arm("ddfg (recipes/codes-rules.yaml)", ("cp-rank/st-rec-s0",),
+        f"{_RECIPE} env.catch_neighbourhood=8 env.mask_occupied=true run.seed=0 "
+        "run.total_env_steps=1000000"),
     Arm("ddfg (grid, default config)", ("report-small/hopp-small/ddfg-s0",
                                        "report-small/hopp-small/ddfg-s1"), _GRID),
     *(

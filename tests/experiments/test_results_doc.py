@@ -28,7 +28,7 @@ def test_every_row_names_runs_that_are_committed_or_pending():
             committed |= {m.name.rsplit("/", 1)[0] for m in tar if m.name.endswith("metrics.jsonl")}
     pending = {
         r for row in results_doc.ROWS for r in row.runs if r.startswith("codes-rules-baselines/")
-    } | {"cp-rank/st-rec-s0", "cp-rank/st-rec-s1"}
+    }
     arms = [a for _, _, arms in results_doc.HOPP_TABLES for a in arms]
     for run in [r for row in results_doc.ROWS for r in row.runs] + [
         r for a in arms for r in a.runs

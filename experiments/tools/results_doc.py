@@ -375,7 +375,7 @@ NOTES = """## Reading the table
   symmetric pair tables are rank 2 too), and the codes-rules recipe needs no optimism
   (experiments/log.md §11).
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
-  plateau** (to 1M: OW-QMIX, CASEC and DCG on 2 seeds, SOPCG on 1 so far; to 500k:
+  plateau** (to 1M: DCG, SOPCG, OW-QMIX and CASEC on 2 seeds; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the
   paper's VDN, QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG,
   OW-QMIX and CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at

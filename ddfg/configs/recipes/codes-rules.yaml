@@ -5,8 +5,9 @@
 # per-step epsilon almost never does; rank-1 pairwise tables cannot value a joint catch under
 # the plain loss (the rank-1 recipe needed an early optimistic loss and left the "never
 # catch" plateau late: 218k, 344k, 674k). From scratch on seeds 3 and 4, which no run on
-# these rules had used: first > 10 at 290k and 168k (the paper's 111k-289k); last 5% at 2M
-# in docs/results.md (the paper's 44.7 ± 6.1). The rank-1 recipe of §4.7-§4.9 is this file
+# these rules had used: first > 10 at 290k and 168k (the paper's 111k-289k), last 5% at 2M
+# 56.3 and 56.2 (the paper's 44.7 ± 6.1). For these rules only: on the stated ones its late
+# phase costs a dip and it stays below DCG (log §12). The rank-1 recipe of §4.7-§4.9 is this file
 # plus algo.cp_rank=1 algo.td_over_weight=0.1 algo.td_over_weight_finish=1
 # algo.td_over_anneal_start=300000 algo.td_over_anneal_steps=200000 on the command line.
 #   ddfg train --config deploy/configs/recipes/codes-rules.yaml run.seed=K

@@ -97,6 +97,10 @@ ROWS = (
         ("p=-1_r=0", "ddfg"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
         "one seed: an anecdote (experiments/log.md §11)"),
+    Row("DDFG, CP rank 2, plain MSE, p = -1, to 1M", STATED, ("cp-rank/r2mse-s0",), 1_000_000,
+        ("p=-1_r=0", "ddfg"),
+        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
+        "one seed: an anecdote (experiments/log.md §12)"),
     Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/dcg-1m-s0",), 1_000_000,
         ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
         "one seed, resumed at 500k (the shipped model's run)"),
@@ -184,6 +188,9 @@ STATED_ARMS = (
             _GRID)
         for algo in ("dcg", "sopcg", "cw_qmix", "vdn", "qmix", "rmappo")
     ),
+    Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0",),
+        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        "run.seed=0 (stopped at 1.03M)"),
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
         "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
 )  # fmt: skip

@@ -42,6 +42,10 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "teams.yaml":
         assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3
+    if path.name == "rank2-stated.yaml":  # the arms st-r2r500-sK of log §12, stated rules
+        assert (cfg.algo.cp_rank, cfg.algo.td_over_weight, cfg.replay.q_episodes) == (2, 1.0, 500)
+        assert cfg.algo.td_over_weight_finish is None
+        assert (cfg.env.catch_neighbourhood, cfg.env.mask_occupied) == (8, True)
 
 
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: p.name)

@@ -1,0 +1,11 @@
+# A lead for item 2 (b) of issue 34, not a recipe: DDFG on the paper's stated rules (the
+# default env) at CP rank 2 with the paper's plain MSE and DCG's Q replay of 500 episodes
+# (experiments/log.md §12). Seed 0: 53.6 at 500k (DCG 52.8 ± 0.4; rank 2 with the default
+# replay of 5,000: 50.3). Wants 2 seeds to 1M and 2M before it could be the default.
+#   ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K
+algo:
+  cp_rank: 2
+  td_over_weight: 1.0
+  td_over_weight_finish: null
+replay:
+  q_episodes: 500

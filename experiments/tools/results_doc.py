@@ -93,14 +93,18 @@ ROWS = (
                            ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
                            ("rmappo", "RMAPPO"))
     ),
-    Row("DDFG, CP rank 2, plain MSE, p = -1", STATED, ("cp-rank/r2mse-s0",), 500_000,
-        ("p=-1_r=0", "ddfg"),
-        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
-        "one seed: an anecdote (experiments/log.md §11)"),
+    Row("DDFG, CP rank 2, plain MSE, p = -1", STATED, ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
+        500_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        "run.seed=K", "experiments/log.md §11, §12"),
     Row("DDFG, CP rank 2, plain MSE, p = -1, to 1M", STATED, ("cp-rank/r2mse-s0",), 1_000_000,
         ("p=-1_r=0", "ddfg"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
         "one seed: an anecdote (experiments/log.md §12)"),
+    Row("DDFG, CP rank 2, plain MSE, DCG's replay of 500 episodes, p = -1", STATED,
+        ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"), 500_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K",
+        "seed 1 never leaves the plateau (to 746k); seed 0: 56.0 at 1M"),
     Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/dcg-1m-s0",), 1_000_000,
         ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
         "one seed, resumed at 500k (the shipped model's run)"),
@@ -188,9 +192,12 @@ STATED_ARMS = (
             _GRID)
         for algo in ("dcg", "sopcg", "cw_qmix", "vdn", "qmix", "rmappo")
     ),
-    Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0",),
+    Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
-        "run.seed=0 (stopped at 1.03M)"),
+        "run.seed=K (stopped: seed 0 at 1.03M, seed 1 at 520k)"),
+    Arm("ddfg (rank 2, plain MSE, replay 500)", ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"),
+        "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K "
+        "run.total_env_steps=1000000 (seed 1 stopped at 746k)"),
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
         "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
 )  # fmt: skip
@@ -378,9 +385,14 @@ NOTES = """## Reading the table
 - **DDFG's CP rank decides whether the plain MSE leaves the plateau.** At rank 1 (the
   default, the paper's code) a pair's table a(u_i) b(u_j) cannot hold "both catch: good,
   one: bad", and DDFG needs the optimistic loss; at rank 2 (`algo.cp_rank=2`) the paper's
-  plain MSE takes it off the plateau on the stated rules (50.3 at 500k, one seed; DCG's
-  symmetric pair tables are rank 2 too), and the codes-rules recipe needs no optimism
-  (experiments/log.md §11).
+  plain MSE takes it off the plateau on the stated rules (50.5 ± 0.2 at 500k on seeds 0, 1,
+  55.6 at 1M on seed 0; DCG's symmetric pair tables are rank 2 too), and the codes-rules
+  recipe needs no optimism (experiments/log.md §11, §12).
+- **No DDFG config leads on both rule sets yet.** The codes-rules recipe (56.2 ± 0.1 at 2M
+  on unseen seeds there) stays below DCG on the stated rules (49.4 at 500k, 52.6 at 1M, one
+  seed; its late phase costs a dip); rank 2 with the plain MSE is 2.3 below DCG at 500k; with
+  DCG's replay of 500 episodes seed 0 is above DCG (53.6 at 500k, 56.0 at 1M) but seed 1
+  never leaves the plateau. On the stated rules DCG is the method to train by 1M.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
   plateau** (to 1M: DCG, SOPCG, OW-QMIX and CASEC on 2 seeds; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the

@@ -97,10 +97,10 @@ ROWS = (
         500_000, ("p=-1_r=0", "ddfg"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
         "run.seed=K", "experiments/log.md §11, §12"),
-    Row("DDFG, CP rank 2, plain MSE, p = -1, to 1M", STATED, ("cp-rank/r2mse-s0",), 1_000_000,
-        ("p=-1_r=0", "ddfg"),
-        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null",
-        "one seed: an anecdote (experiments/log.md §12)"),
+    Row("DDFG, CP rank 2, plain MSE, p = -1, to 1M", STATED,
+        ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"), 1_000_000, ("p=-1_r=0", "ddfg"),
+        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        "run.seed=K", "experiments/log.md §12"),
     Row("DDFG, CP rank 2, plain MSE, DCG's replay of 500 episodes, p = -1", STATED,
         ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"), 500_000, ("p=-1_r=0", "ddfg"),
         "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K",
@@ -194,7 +194,7 @@ STATED_ARMS = (
     ),
     Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
-        "run.seed=K (stopped: seed 0 at 1.03M, seed 1 at 520k)"),
+        "run.seed=K (stopped: seed 0 at 1.03M, seed 1 at 1.01M)"),
     Arm("ddfg (rank 2, plain MSE, replay 500)", ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"),
         "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K "
         "run.total_env_steps=1000000 (seed 1 stopped at 746k)"),
@@ -385,12 +385,12 @@ NOTES = """## Reading the table
 - **DDFG's CP rank decides whether the plain MSE leaves the plateau.** At rank 1 (the
   default, the paper's code) a pair's table a(u_i) b(u_j) cannot hold "both catch: good,
   one: bad", and DDFG needs the optimistic loss; at rank 2 (`algo.cp_rank=2`) the paper's
-  plain MSE takes it off the plateau on the stated rules (50.5 ± 0.2 at 500k on seeds 0, 1,
-  55.6 at 1M on seed 0; DCG's symmetric pair tables are rank 2 too), and the codes-rules
+  plain MSE takes it off the plateau on the stated rules (50.5 ± 0.2 at 500k and 54.2 ± 1.3
+  at 1M on seeds 0, 1; DCG's symmetric pair tables are rank 2 too), and the codes-rules
   recipe needs no optimism (experiments/log.md §11, §12).
 - **No DDFG config leads on both rule sets yet.** The codes-rules recipe (56.2 ± 0.1 at 2M
   on unseen seeds there) stays below DCG on the stated rules (49.4 at 500k, 52.6 at 1M, one
-  seed; its late phase costs a dip); rank 2 with the plain MSE is 2.3 below DCG at 500k; with
+  seed; its late phase costs a dip); rank 2 with the plain MSE is 2-3 below DCG at 500k and 1M; with
   DCG's replay of 500 episodes seed 0 is above DCG (53.6 at 500k, 56.0 at 1M) but seed 1
   never leaves the plateau. On the stated rules DCG is the method to train by 1M.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the

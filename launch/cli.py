@@ -295,11 +295,11 @@ def cmd_report(args) -> int:
     dirs, labels = [], {}
     for arg in args.run_dirs:  # LABEL=RUN_DIR names an arm; a dir whose name has "=" stays one
         label, sep, d = arg.partition("=")
-        if sep and label and not Path(arg).exists():
-            labels[d] = label
-        else:
-            d = arg
+        if not (sep and label) or Path(arg).exists():
+            label, d = None, arg
         dirs.append(d)
+        if label:
+            labels[d] = label
     md = report(
         dirs, args.out, max_steps=args.max_steps, path=args.curves or PAPER_CURVES, labels=labels
     )

@@ -308,12 +308,12 @@ def _figure(series, title: str, ylabel: str, out: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     # the paper's runs of one algorithm once (DDFG's arms share them), clipped to the
     # longest budget among the arms that share them
-    longest: dict[str, int] = {}
-    for i, (algo, _, paper) in enumerate(series):
-        reach = max((c[-1][0] for c in paper.values() if c), default=-1)
-        j = longest.get(_paper_algo(algo))
-        if j is None or reach > max((c[-1][0] for c in series[j][2].values() if c), default=-1):
-            longest[_paper_algo(algo)] = i
+    reach = [max((c[-1][0] for c in paper.values() if c), default=-1) for *_, paper in series]
+    longest: dict[str, int] = {}  # the paper's algorithm -> the series that draws its runs
+    for i, (algo, _, _) in enumerate(series):
+        k = _paper_algo(algo)
+        if k not in longest or reach[i] > reach[longest[k]]:
+            longest[k] = i
     for i, (algo, ours, paper) in enumerate(series):
         theirs = _paper_algo(algo)
         for curves, style, who in ((ours, "-", "ours"), (paper, "--", "paper")):

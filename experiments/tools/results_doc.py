@@ -213,26 +213,23 @@ def hopp_section(
     """One HO-PP table through ``ddfg report`` with its commands; ``figures``: its figure
     there as ``results_hopp_NAME.png``. Arms whose runs are not committed are left out;
     empty when none is."""
-    labels = {}
-    for arm in arms:
-        labels |= {str(dirs[r]): arm.label for r in arm.runs if r in dirs}
-        for r in arm.runs:
-            cfg = dirs[r] / "config.yaml" if r in dirs else None
-            if arm.packed_without_config and cfg and not cfg.exists():  # (a temporary copy)
-                algo = {"algo": {"name": arm.label.split(" (")[0]}}
-                cfg.write_text(yaml.safe_dump(PACKED_WITHOUT_CONFIG | algo))
-    if not labels:
+    committed = {a: [r for r in a.runs if r in dirs] for a in arms}
+    shown = [a for a in arms if committed[a]]
+    if not shown:
         return ""
+    labels = {str(dirs[r]): a.label for a in shown for r in committed[a]}
+    for a in (a for a in shown if a.packed_without_config):
+        algo = {"algo": {"name": a.label.split(" (")[0]}}
+        for cfg in (dirs[r] / "config.yaml" for r in committed[a]):
+            if not cfg.exists():  # (dirs are a temporary copy of the archives)
+                cfg.write_text(yaml.safe_dump(PACKED_WITHOUT_CONFIG | algo))
     with tempfile.TemporaryDirectory() as tmp:
         md = report(list(labels), tmp, labels=labels).strip()
         pngs = sorted(Path(tmp).glob("report_p=*.png"))
         if figures is not None and len(pngs) == 1:
             (figures / f"results_hopp_{name}.png").write_bytes(pngs[0].read_bytes())
-    shown = [a for a in arms if any(r in dirs for r in a.runs)]
     commands = "\n".join(
-        f"- {a.label}: `{a.command}` (runs "
-        + ", ".join(f"`{r}`" for r in a.runs if r in dirs)
-        + ")"
+        f"- {a.label}: `{a.command}` (runs " + ", ".join(f"`{r}`" for r in committed[a]) + ")"
         for a in shown
     )
     return (

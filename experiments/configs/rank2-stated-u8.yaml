@@ -1,0 +1,16 @@
+# A lead for item 2 (b) of issue 34, not yet a recipe: rank2-stated-bias.yaml (CP rank 2,
+# the plain MSE, DCG's Q replay of 500 episodes, the per-episode action bias until 100k-200k)
+# with two gradient steps per new episode instead of one (replay.updates_per_round=8). On the
+# stated rules, seeds 0 and 1: 53.3 and 52.8 at 500k (DCG 52.8 ± 0.4), experiments/log.md §13.
+# Wants 1M and 2M on both seeds, and the code's rules, before it could be the default.
+#   ddfg train --config experiments/configs/rank2-stated-u8.yaml run.seed=K
+algo:
+  cp_rank: 2
+  td_over_weight: 1.0
+  td_over_weight_finish: null
+  explore_bias_std: 3.0
+  explore_bias_anneal_start: 100000
+  explore_bias_anneal_steps: 100000
+replay:
+  q_episodes: 500
+  updates_per_round: 8

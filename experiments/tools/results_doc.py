@@ -198,6 +198,12 @@ STATED_ARMS = (
     Arm("ddfg (rank 2, plain MSE, replay 500)", ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"),
         "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K "
         "run.total_env_steps=1000000 (seed 1 stopped at 746k)"),
+    Arm("ddfg (rank 2, replay 500, early bias)", ("cp-rank/st-r2bias-s0", "cp-rank/st-r2bias-s1"),
+        "ddfg train --config experiments/configs/rank2-stated-bias.yaml run.seed=K "
+        "(stopped at 567k, 555k)"),
+    Arm("ddfg (rank2-stated-u8.yaml)", ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1"),
+        "ddfg train --config experiments/configs/rank2-stated-u8.yaml run.seed=K "
+        "(stopped at 1M)"),
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
         "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
 )  # fmt: skip
@@ -389,7 +395,10 @@ NOTES = """## Reading the table
   on unseen seeds there) stays below DCG on the stated rules (49.4 at 500k, 52.6 at 1M, one
   seed; its late phase costs a dip); rank 2 with the plain MSE is 2-3 below DCG at 500k and 1M; with
   DCG's replay of 500 episodes seed 0 is above DCG (53.6 at 500k, 56.0 at 1M) but seed 1
-  never leaves the plateau. On the stated rules DCG is the method to train by 1M.
+  never leaves the plateau. With the action bias early and two gradient steps per episode
+  (`experiments/configs/rank2-stated-u8.yaml`) both seeds leave it and are level with DCG
+  at 500k (53.1 ± 0.2 against 52.8 ± 0.4), 1.3 below it at 1M (55.4 ± 0.1 against 56.7, one
+  DCG seed; log §13). On the stated rules DCG is still the method to train by 1M.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
   plateau** (to 1M: DCG, SOPCG, OW-QMIX and CASEC on 2 seeds; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the

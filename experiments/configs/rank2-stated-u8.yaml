@@ -2,7 +2,8 @@
 # the plain MSE, DCG's Q replay of 500 episodes, the per-episode action bias until 100k-200k)
 # with two gradient steps per new episode instead of one (replay.updates_per_round=8). On the
 # stated rules, seeds 0 and 1: 53.3 and 52.8 at 500k (DCG 52.8 ± 0.4), experiments/log.md §13.
-# Wants 1M and 2M on both seeds, and the code's rules, before it could be the default.
+# 1M: 55.5, 55.4 (DCG 56.7, one seed). On the code's rules (seeds 5, 6) past 10 at 216k,
+# 218k. Wants 2M on both rule sets before it could be the default.
 #   ddfg train --config experiments/configs/rank2-stated-u8.yaml run.seed=K
 algo:
   cp_rank: 2

@@ -154,6 +154,12 @@ CODES_ARMS = (
         f"{_RECIPE} run.seed=K run.total_env_steps=2000000",
     ),
     Arm(
+        "ddfg (rank2-stated-u8.yaml)",
+        ("cp-rank/cr-u8-s5", "cp-rank/cr-u8-s6"),
+        f"ddfg train --config experiments/configs/rank2-stated-u8.yaml {_CR} run.seed=K "
+        "(seeds 5, 6; stopped short of 2M)",
+    ),
+    Arm(
         "ddfg (default config)",
         ("codes-rules/ddfg4-s0",),
         f"ddfg train {_CR} run.total_env_steps=500000",
@@ -398,13 +404,15 @@ NOTES = """## Reading the table
   never leaves the plateau. With the action bias early and two gradient steps per episode
   (`experiments/configs/rank2-stated-u8.yaml`) both seeds leave it and are level with DCG
   at 500k (53.1 ± 0.2 against 52.8 ± 0.4), 1.3 below it at 1M (55.4 ± 0.1 against 56.7, one
-  DCG seed; log §13). On the stated rules DCG is still the method to train by 1M.
+  DCG seed; log §13). On the stated rules DCG is still the method to train by 1M. The same
+  file on the code's rules (seeds 5, 6) passes 10 at 216k and 218k and is ahead of the
+  codes-rules recipe to 468k: the candidate for one recipe, wanting 2M on both rule sets.
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
   plateau** (to 1M: DCG, SOPCG, OW-QMIX and CASEC on 2 seeds; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the
   paper's VDN, QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG,
   OW-QMIX and CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at
-  926k). Of ours, only DDFG with `recipes/codes-rules.yaml` leaves it there.
+  926k). Of ours, only DDFG leaves it there (`recipes/codes-rules.yaml`; `rank2-stated-u8.yaml`).
 - Two seeds say which methods leave the plateau, not by how much one beats another; one
   seed is an anecdote. "first > 10" is each seed's first evaluation above 10.
 - The learned graph leads the uniform one only where coverage matters (6 factors instead of

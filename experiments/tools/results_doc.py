@@ -147,6 +147,14 @@ PACKED_WITHOUT_CONFIG = {"env": {"name": "hopp", "penalty": -1.0, "time_penalty"
 # issue 34, item 4: the two HO-PP tables through `ddfg report`, p = -1, r = 0; each arm at
 # the budget of its shortest run
 _RECIPE = "ddfg train --config deploy/configs/recipes/codes-rules.yaml"
+_EXP = "ddfg train --config experiments/configs/"
+
+
+def _seeds(run: str, *ks: int) -> tuple[str, ...]:
+    """STUDY/NAME-sK for each seed K."""
+    return tuple(f"{run}-s{k}" for k in ks)
+
+
 CODES_ARMS = (
     Arm(
         "ddfg (recipes/codes-rules.yaml)",
@@ -155,9 +163,8 @@ CODES_ARMS = (
     ),
     Arm(
         "ddfg (rank2-stated-u8.yaml)",
-        ("cp-rank/cr-u8-s5", "cp-rank/cr-u8-s6"),
-        f"ddfg train --config experiments/configs/rank2-stated-u8.yaml {_CR} run.seed=K "
-        "(seeds 5, 6; stopped short of 2M)",
+        _seeds("cp-rank/cr-u8", 5, 6),
+        f"{_EXP}rank2-stated-u8.yaml {_CR} run.seed=K (seeds 5, 6; stopped short of 2M)",
     ),
     Arm(
         "ddfg (default config)",
@@ -201,15 +208,13 @@ STATED_ARMS = (
     Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
         "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
         "run.seed=K (stopped: seed 0 at 1.03M, seed 1 at 1.01M)"),
-    Arm("ddfg (rank 2, plain MSE, replay 500)", ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"),
-        "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K "
-        "run.total_env_steps=1000000 (seed 1 stopped at 746k)"),
-    Arm("ddfg (rank 2, replay 500, early bias)", ("cp-rank/st-r2bias-s0", "cp-rank/st-r2bias-s1"),
-        "ddfg train --config experiments/configs/rank2-stated-bias.yaml run.seed=K "
-        "(stopped at 567k, 555k)"),
-    Arm("ddfg (rank2-stated-u8.yaml)", ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1"),
-        "ddfg train --config experiments/configs/rank2-stated-u8.yaml run.seed=K "
-        "(stopped at 1M)"),
+    Arm("ddfg (rank 2, plain MSE, replay 500)", _seeds("cp-rank/st-r2r500", 0, 1),
+        f"{_EXP}rank2-stated.yaml run.seed=K run.total_env_steps=1000000 "
+        "(seed 1 stopped at 746k)"),
+    Arm("ddfg (rank 2, replay 500, early bias)", _seeds("cp-rank/st-r2bias", 0, 1),
+        f"{_EXP}rank2-stated-bias.yaml run.seed=K (stopped at 567k, 555k)"),
+    Arm("ddfg (rank2-stated-u8.yaml)", _seeds("cp-rank/st-r2u8", 0, 1),
+        f"{_EXP}rank2-stated-u8.yaml run.seed=K (stopped at 1M)"),
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
         "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
 )  # fmt: skip

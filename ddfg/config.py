@@ -416,6 +416,10 @@ PREDATING: dict[str, dict[str, Any]] = {
         "td_over_weight_finish": None,  # before the anneal: a constant weight
         "td_over_anneal_start": 0,
         "td_over_anneal_steps": 0,
+        "cp_rank": 1,  # before the rank setting: rank 1
+        "explore_bias_std": 0.0,  # before the action bias: off
+        "explore_bias_anneal_start": 0,
+        "explore_bias_anneal_steps": 0,
     },
 }
 

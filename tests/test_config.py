@@ -31,7 +31,8 @@ def write(tmp_path, data: dict, name: str = "cfg.yaml"):
 
 @pytest.mark.parametrize("cfg", [Config(), None], ids=["dataclass", "default.yaml"])
 def test_defaults_are_the_papers_hopp_settings(cfg):
-    cfg = load_config() if cfg is None else cfg
+    from_yaml = cfg is None
+    cfg = load_config() if from_yaml else cfg
     a, r, e = cfg.algo, cfg.replay, cfg.env
     assert (e.name, e.grid_size, e.n_agents, e.n_prey, e.n_catchers) == ("hopp", 10, 9, 6, 3)
     assert e.penalty == -1.0 and e.time_penalty == 0.0 and e.max_steps == 200
@@ -42,13 +43,25 @@ def test_defaults_are_the_papers_hopp_settings(cfg):
     assert cfg.algo.factor_count(9) == 25
     assert (a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps) == (1.0, 0.05, 50_000)
     assert a.target_update_episodes == 200
-    assert (r.q_episodes, r.graph_episodes) == (5000, 8)
-    assert (r.updates_per_round, r.batch_episodes, r.update_every_episodes) == (4, 8, 4)
+    assert (r.graph_episodes, r.batch_episodes, r.update_every_episodes) == (8, 8, 4)
+    if from_yaml:  # algos/ddfg.yaml: DCG's replay of 500 episodes, 2 steps per new episode
+        assert (r.q_episodes, r.updates_per_round) == (500, 8)
+    else:  # the common replay (default.yaml's), the paper's 5000 episodes
+        assert (r.q_episodes, r.updates_per_round) == (5000, 4)
     assert a.qtot_scaling == "mean" and a.graph_policy == "random"  # until learned matches
+    # CP rank 2, the paper's plain MSE, the action bias early (experiments/log.md §11-§13)
+    assert (a.cp_rank, a.td_over_weight, a.td_over_weight_finish) == (2, 1.0, None)
+    bias = (a.explore_bias_std, a.explore_bias_anneal_start, a.explore_bias_anneal_steps)
+    assert bias == (3.0, 100_000, 100_000)
 
 
 def test_default_yaml_agrees_with_dataclasses():
-    assert load_config().to_dict() == Config().to_dict()
+    """default.yaml and algos/ddfg.yaml say what the dataclasses say, but for the common
+    section DDFG's layer sets for its family (its replay, as DCG's layer does)."""
+    want = Config().to_dict()
+    want["replay"].update(C._layer("algos", "ddfg")["replay"])
+    assert set(C._layer("algos", "ddfg")) == {"algo", "replay"}
+    assert load_config().to_dict() == want
 
 
 def test_n_factors_explicit_and_derived():
@@ -238,7 +251,7 @@ def test_parse_overrides_conflict():
 
 
 def test_config_diff():
-    a = Config().to_dict()
+    a = load_config().to_dict()
     b = load_config(overrides=["run.seed=1", "algo.lr_q=0.002", "env.kwargs={a: 1}"]).to_dict()
     assert config_diff(a, b) == ["algo.lr_q", "env.kwargs", "run.seed"]
     assert config_diff(a, a) == []
@@ -327,15 +340,19 @@ def test_the_password_never_reaches_run_files_and_may_come_from_the_environment(
 
 
 def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
-    """A run made before the optimistic loss (no algo.td_over_weight in its config.yaml)
-    resumes with the plain MSE it ran with, not today's default; one made before the anneal
-    keeps its constant weight; a family that does not read the key is left alone."""
+    """A run made before the CP rank and the action bias were settings (no algo.cp_rank,
+    algo.explore_bias_* in its config.yaml) resumes at rank 1 without a bias, as it ran, not
+    at today's defaults (rank 2, the bias early); one made before the optimistic loss keeps
+    the plain MSE, one made before the anneal its constant weight; a family that does not
+    read the key is left alone."""
     from launch.local import prepare_run
 
     stored = C.Config().to_dict()
-    for k in ("td_over_weight", "td_over_weight_finish", "td_over_anneal_start"):
+    for k in ("td_over_weight", "td_over_weight_finish", "td_over_anneal_start", "cp_rank"):
         del stored["algo"][k]
     del stored["algo"]["td_over_anneal_steps"]
+    for k in ("explore_bias_std", "explore_bias_anneal_start", "explore_bias_anneal_steps"):
+        del stored["algo"][k]
     run = tmp_path / "old"
     run.mkdir()
     stored["run"]["dir"] = str(run)
@@ -344,6 +361,8 @@ def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
     base.run.dir = str(run)
     cfg = prepare_run(base, resume=True)
     assert cfg.algo.td_over_weight == 1.0 and cfg.algo.td_over_weight_finish is None
+    assert cfg.algo.cp_rank == 1 and cfg.algo.explore_bias_std == 0.0
+    assert C.Config().algo.cp_rank == 2 and C.Config().algo.explore_bias_std == 3.0
     constant = C.with_defaults({"algo": {"td_over_weight": 0.1}})["algo"]
     assert constant["td_over_weight"] == 0.1 and constant["td_over_weight_finish"] is None
     assert "td_over_weight" not in C.with_defaults({"algo": {"name": "vdn"}})["algo"]

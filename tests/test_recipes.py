@@ -51,3 +51,17 @@ def test_the_smac_recipes_common_part_serves_the_baselines():
     for algo in ("qmix", "dcg"):
         cfg = C.load_config(None, [f"algo.name={algo}", *keys])
         assert (cfg.algo.lr_q, cfg.algo.gamma, cfg.eval.episodes) == (5e-4, 0.97, 32)
+
+
+@pytest.mark.parametrize("name", ["smac.yaml", "learned-graph.yaml", "paper-code.yaml"])
+def test_a_recipe_keeps_the_settings_its_runs_had_when_the_default_moved(name):
+    """Their documented runs predate 2026-12-24's default (CP rank 2, the early action bias,
+    replay 500, 8 updates a round): each names rank 1, no bias, replay 5000, 4 updates."""
+    cfg = C.load_config(str(C.CONFIG_DIR / "recipes" / name), [])
+    assert C.load_config().algo.cp_rank == 2  # the default did move
+    assert (cfg.algo.cp_rank, cfg.algo.explore_bias_std) == (1, 0.0)
+    assert (cfg.replay.q_episodes, cfg.replay.updates_per_round) == (5000, 4)
+    if name == "learned-graph.yaml":  # the previous default's optimistic loss, annealed
+        assert (cfg.algo.td_over_weight, cfg.algo.td_over_weight_finish) == (0.1, 1.0)
+    codes = C.load_config(str(C.CONFIG_DIR / "recipes" / "codes-rules.yaml"), [])
+    assert (codes.replay.q_episodes, codes.replay.updates_per_round) == (5000, 4)

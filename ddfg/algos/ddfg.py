@@ -62,6 +62,13 @@ from ddfg.method.networks import AgentRNN, FactorHeads, ValueHeads
 class DDFGSettings(MaxPlusSettings):
     """DDFG's settings (YAML keys under ``algo``, defaults in deploy/configs/algos/ddfg.yaml)."""
 
+    cp_rank: int = 2
+    """K: rank of the CP-decomposed factor heads. Rank 2 lets a pair's table hold "both
+    catch: good, one alone: bad", which a(u_i) b(u_j) cannot; with it the paper's plain MSE
+    leaves HO-PP's p = -1 plateau (experiments/log.md §11-§13)."""
+    explore_bias_std: float = 3.0
+    explore_bias_anneal_start: int = 100_000
+    explore_bias_anneal_steps: int = 100_000
     graph_policy: Literal["learned", "random", "full", "none"] = "random"
     """learned | random | full (every pair, DCG) | none (identity factors only, VDN)."""
     max_order: int = 3
@@ -113,15 +120,15 @@ class DDFGSettings(MaxPlusSettings):
     """V heads read the agent RNN states undetached, and Q + V losses step one optimiser
     under one clip (grad_clip_q): V's TD gradients shape the shared features (the code
     behind the paper's curves). false: V trains on detached states, its own optimiser."""
-    td_over_weight: float = 0.1
+    td_over_weight: float = 1.0
     """Weight of the squared TD error where Q_tot lies above its target (1: plain MSE, the
-    paper's loss). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
+    paper's loss, the default). Below 1 the Q loss is optimistic, as in hysteretic Q-learning: the
     failures of a miscoordinated joint action pull its value down slower than its successes
     lift it, so Q_tot fits an upper expectile of the returns (tau = 1 / (1 + w); 0.1: about
-    the 0.91-expectile). What takes DDFG off HO-PP's p = -1 plateau (experiments/log.md).
+    the 0.91-expectile). What took DDFG at CP rank 1 off HO-PP's p = -1 plateau (log §4).
     Above 1 (up to 10) it is pessimistic, a lower expectile: against the overestimation that
     the max over joint actions in the target builds up (experiments/log.md §4.8)."""
-    td_over_weight_finish: float | None = 1.0
+    td_over_weight_finish: float | None = None
     """Anneal td_over_weight linearly to this value (null: keep it constant) over
     td_over_anneal_steps env steps from td_over_anneal_start: optimism to find the joint
     catches, then (at 1) the paper's unbiased loss, which stops paying for failed attempts

@@ -44,11 +44,11 @@ algo:
   reward_norm_mode: running_scale  # | replay_standardise: (r - mean)/std over the Q replay now
   time_limit_terminal: false # true: the step limit ends the TD target (paper's code)
 replay:
-  q_episodes: 5000           # episodic Q replay capacity
+  q_episodes: 5000           # episodic Q replay capacity (ddfg, dcg: 500, their algos/ layer)
   graph_episodes: 8          # on-policy graph buffer: the last K episodes
   batch_episodes: 8          # episodes per gradient step
   update_every_episodes: 4   # one update round per this many new episodes
-  updates_per_round: 4       # gradient steps per round
+  updates_per_round: 4       # gradient steps per round (ddfg: 8)
   warmup_episodes: 0         # no update before the Q replay holds this many (paper's code: 32)
   persist: auto              # Q replay on disk in run_dir/replay: auto (not local) | true | false
 eval:

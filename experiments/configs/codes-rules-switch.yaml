@@ -11,6 +11,10 @@ env:
   catch_neighbourhood: 4
   mask_occupied: false
 algo:
+  # the default's settings when it ran (before 2026-12-24; experiments/configs/rank1-optimistic.yaml)
+  cp_rank: 1
+  td_over_weight: 0.1
+  td_over_weight_finish: 1.0
   explore_bias_std: 3.0
   explore_bias_anneal_start: 700000  # the earliest the late phase may start
   explore_bias_anneal_steps: 1
@@ -20,3 +24,6 @@ algo:
   td_over_late_start: 700000         # moves with the bias stop
   late_switch_return: 20.0           # mean greedy test return of ...
   late_switch_evals: 10              # ... the last 10 evaluations (20k env steps)
+replay:
+  q_episodes: 5000
+  updates_per_round: 4

@@ -14,3 +14,4 @@ algo:
   explore_bias_anneal_steps: 100000
 replay:
   q_episodes: 500
+  updates_per_round: 4           # the default's when it ran (now 8)

@@ -1,9 +1,10 @@
-# A lead for item 2 (b) of issue 34, not yet a recipe: rank2-stated-bias.yaml (CP rank 2,
-# the plain MSE, DCG's Q replay of 500 episodes, the per-episode action bias until 100k-200k)
-# with two gradient steps per new episode instead of one (replay.updates_per_round=8). On the
-# stated rules, seeds 0 and 1: 53.3 and 52.8 at 500k (DCG 52.8 ± 0.4), experiments/log.md §13.
-# 1M: 55.5, 55.4 (DCG 56.7, one seed). On the code's rules (seeds 5, 6) past 10 at 216k,
-# 218k. Wants 2M on both rule sets before it could be the default.
+# Issue 34 item 2's lead, the default DDFG since 2026-12-24 (deploy/configs/algos/ddfg.yaml
+# sets the same; kept as the file its runs st-r2u8-sK, cr-u8-sK were started with):
+# rank2-stated-bias.yaml (CP rank 2, the plain MSE, DCG's Q replay of 500 episodes, the
+# per-episode action bias until 100k-200k) with two gradient steps per new episode instead
+# of one (replay.updates_per_round=8). Stated rules, seeds 0 and 1: 53.3, 52.8 at 500k (DCG
+# 52.8 ± 0.4), 55.5, 55.4 at 1M (DCG 56.7, one seed), 2M: experiments/log.md §14. The code's
+# rules (seeds 5, 6): past 10 at 216k, 218k.
 #   ddfg train --config experiments/configs/rank2-stated-u8.yaml run.seed=K
 algo:
   cp_rank: 2

@@ -7,5 +7,10 @@ algo:
   cp_rank: 2
   td_over_weight: 1.0
   td_over_weight_finish: null
+  # the default's other settings when it ran (before 2026-12-24; experiments/configs/rank1-optimistic.yaml)
+  explore_bias_std: 0.0
+  explore_bias_anneal_start: 0
+  explore_bias_anneal_steps: 0
 replay:
   q_episodes: 500
+  updates_per_round: 4

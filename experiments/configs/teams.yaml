@@ -21,6 +21,11 @@ env:
 algo:
   epsilon_anneal_steps: 10000
   graph_draws: distinct      # every factor a triple: the question is whom it groups
+  # the default's settings when it ran (before 2026-12-24; experiments/configs/rank1-optimistic.yaml)
+  cp_rank: 1
+  td_over_weight: 0.1
+  td_over_weight_finish: 1.0
+  explore_bias_std: 0.0
 replay:                      # one-step episodes: fewer, larger updates than HO-PP's
   q_episodes: 2000
   batch_episodes: 32

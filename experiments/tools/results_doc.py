@@ -44,17 +44,31 @@ class Row:
 
 
 _CR = "env.catch_neighbourhood=4 env.mask_occupied=false"
+# the default DDFG until 2026-12-24 (CP rank 1, the optimistic loss annealed to the MSE over
+# 300k-1M, epsilon only, replay 5000, 4 updates per 4 episodes): its runs' settings
+OLD = "--config experiments/configs/rank1-optimistic.yaml"
+OLD_NAME = "DDFG, rank 1 + optimistic loss (the default until 2026-12-24)"
+_U8 = ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1")
+_DEFAULT_NOTE = "the config was chosen on seeds 0, 1 (experiments/log.md §13)"
 ROWS = (
-    Row("DDFG, default config, p = -1", STATED,
+    *(
+        Row("DDFG, default config, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),
+            "ddfg train run.seed=K", _DEFAULT_NOTE)
+        for budget in (500_000, 1_000_000, 2_000_000)
+    ),
+    Row("DDFG, default config, p = -1", CODES, ("cp-rank/cr-u8-s5", "cp-rank/cr-u8-s6"),
+        2_000_000, ("p=-1_r=0", "ddfg"), f"ddfg train {_CR} run.seed=K",
+        "seeds 5, 6: no run on these rules used them"),
+    Row(f"{OLD_NAME}, p = -1", STATED,
         tuple(f"default-2m/ann-s{k}" for k in range(4)), 2_000_000, ("p=-1_r=0", "ddfg"),
-        "ddfg train run.seed=K", "seeds 0-2 fixed the schedule; seed 3 unseen"),
-    Row("DDFG, default config, p = -1.5", STATED,
+        f"ddfg train {OLD} run.seed=K", "seeds 0-2 fixed the schedule; seed 3 unseen"),
+    Row(f"{OLD_NAME}, p = -1.5", STATED,
         ("default-2m/ann-p15-s1", "default-2m/ann-p15-s2"), 2_000_000, ("p=-1.5_r=0", "ddfg"),
-        "ddfg train env.penalty=-1.5 run.seed=K"),
-    Row("DDFG, default config, p = -0.5", STATED, ("default-2m/dp05-s2",), 200_000,
-        ("p=-0.5_r=0", "ddfg"), "ddfg train env.penalty=-0.5 run.seed=2"),
-    Row("DDFG, default config, p = 0", STATED, ("default-2m/dp0-s2",), 200_000,
-        ("p=0_r=0", "ddfg"), "ddfg train env.penalty=0 run.seed=2"),
+        f"ddfg train {OLD} env.penalty=-1.5 run.seed=K"),
+    Row(f"{OLD_NAME}, p = -0.5", STATED, ("default-2m/dp05-s2",), 200_000,
+        ("p=-0.5_r=0", "ddfg"), f"ddfg train {OLD} env.penalty=-0.5 run.seed=2"),
+    Row(f"{OLD_NAME}, p = 0", STATED, ("default-2m/dp0-s2",), 200_000,
+        ("p=0_r=0", "ddfg"), f"ddfg train {OLD} env.penalty=0 run.seed=2"),
     Row("DDFG, the codes-rules recipe at CP rank 1 (its first version), p = -1", CODES,
         ("codes-rules/p700-4-s0", "codes-rules/p700-4-s1", "codes-rules/cr-s2"), 2_000_000,
         ("p=-1_r=0", "ddfg"),
@@ -75,31 +89,32 @@ ROWS = (
         "ddfg train --config deploy/configs/recipes/codes-rules.yaml "
         "env.catch_neighbourhood=8 env.mask_occupied=true run.seed=0",
         "one seed; 49.4 at 500k; falls from 50 to 45 when its late phase starts at 700k"),
-    Row("DDFG, default config, p = -1", CODES, ("codes-rules/ddfg4-s0",), 500_000,
-        ("p=-1_r=0", "ddfg"), f"ddfg train {_CR}", "stays on the never-catch plateau"),
+    Row(f"{OLD_NAME}, p = -1", CODES, ("codes-rules/ddfg4-s0",), 500_000,
+        ("p=-1_r=0", "ddfg"), f"ddfg train {OLD} {_CR}", "stays on the never-catch plateau"),
     Row("DDFG, learned graph (`recipes/learned-graph.yaml`: 6 factors, positions)", STATED,
         tuple(f"sparse-graphs/lpm6-s{k}" for k in range(1, 5)), 1_000_000, ("p=-1_r=0", "ddfg"),
         "ddfg train --config deploy/configs/recipes/learned-graph.yaml run.seed=K",
         "the paper's runs: 25 factors"),
     Row("DDFG, uniform graph, 6 factors (its control)", STATED,
         tuple(f"sparse-graphs/udis6-s{k}" for k in range(1, 5)), 1_000_000, ("p=-1_r=0", "ddfg"),
-        "ddfg train algo.n_factors=6 algo.graph_draws=distinct run.seed=K"),
+        f"ddfg train {OLD} algo.n_factors=6 algo.graph_draws=distinct run.seed=K"),
     *(
         Row(f"{name}, p = -1", STATED,
             (f"report-small/hopp-small/{algo}-s0", f"report-small/hopp-small/{algo}-s1"),
             500_000, ("p=-1_r=0", algo.replace("_", "-")),
-            "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml")
+            "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml",
+            "its ddfg arm ran the default until 2026-12-24" if algo == "ddfg" else "")
         for algo, name in (("ddfg", "DDFG (grid)"), ("dcg", "DCG"), ("sopcg", "SOPCG"),
                            ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"), ("qmix", "QMIX"),
                            ("rmappo", "RMAPPO"))
     ),
     Row("DDFG, CP rank 2, plain MSE, p = -1", STATED, ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
         500_000, ("p=-1_r=0", "ddfg"),
-        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        f"ddfg train {OLD} algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
         "run.seed=K", "experiments/log.md §11, §12"),
     Row("DDFG, CP rank 2, plain MSE, p = -1, to 1M", STATED,
         ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"), 1_000_000, ("p=-1_r=0", "ddfg"),
-        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        f"ddfg train {OLD} algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
         "run.seed=K", "experiments/log.md §12"),
     Row("DDFG, CP rank 2, plain MSE, DCG's replay of 500 episodes, p = -1", STATED,
         ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"), 500_000, ("p=-1_r=0", "ddfg"),
@@ -123,7 +138,7 @@ ROWS = (
     ),
     *(
         Row(f"DDFG on {env} (20k env steps)", "-", (f"envs-20k/{env}",), 20_000, None,
-            f"ddfg train env.name={env} run.total_env_steps=20000", "a smoke of learning")
+            f"ddfg train {OLD} env.name={env} run.total_env_steps=20000", "a smoke of learning")
         for env in ("pursuit", "mpe_spread", "lbf", "rware")
     ),
 )  # fmt: skip
@@ -162,14 +177,14 @@ CODES_ARMS = (
         f"{_RECIPE} run.seed=K run.total_env_steps=2000000",
     ),
     Arm(
-        "ddfg (rank2-stated-u8.yaml)",
+        "ddfg (default config)",
         _seeds("cp-rank/cr-u8", 5, 6),
-        f"{_EXP}rank2-stated-u8.yaml {_CR} run.seed=K (seeds 5, 6; stopped short of 2M)",
+        f"ddfg train {_CR} run.seed=K (seeds 5, 6)",
     ),
     Arm(
-        "ddfg (default config)",
+        "ddfg (rank 1, optimistic: the default until 2026-12-24)",
         ("codes-rules/ddfg4-s0",),
-        f"ddfg train {_CR} run.total_env_steps=500000",
+        f"ddfg train {OLD} {_CR} run.total_env_steps=500000",
     ),
     *(
         Arm(
@@ -193,28 +208,29 @@ CODES_ARMS = (
 )
 _GRID = "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml"
 STATED_ARMS = (
-    Arm("ddfg (default config)", tuple(f"default-2m/ann-s{k}" for k in range(4)),
-        "ddfg train run.seed=K", packed_without_config=True),
+    Arm("ddfg (default config)", _U8, "ddfg train run.seed=K"),
+    Arm("ddfg (rank 1, optimistic: the default until 2026-12-24)",
+        tuple(f"default-2m/ann-s{k}" for k in range(4)), f"ddfg train {OLD} run.seed=K",
+        packed_without_config=True),
     Arm("ddfg (recipes/codes-rules.yaml)", ("cp-rank/st-rec-s0",),
         f"{_RECIPE} env.catch_neighbourhood=8 env.mask_occupied=true run.seed=0 "
         "run.total_env_steps=1000000"),
-    Arm("ddfg (grid, default config)", ("report-small/hopp-small/ddfg-s0",
-                                       "report-small/hopp-small/ddfg-s1"), _GRID),
+    Arm("ddfg (grid, the default until 2026-12-24)", ("report-small/hopp-small/ddfg-s0",
+                                                     "report-small/hopp-small/ddfg-s1"),
+        f"ddfg train {OLD} run.total_env_steps=500000 run.seed=K (then the grid's ddfg arm)"),
     *(
         Arm(algo, (f"report-small/hopp-small/{algo}-s0", f"report-small/hopp-small/{algo}-s1"),
             _GRID)
         for algo in ("dcg", "sopcg", "cw_qmix", "vdn", "qmix", "rmappo")
     ),
     Arm("ddfg (CP rank 2, plain MSE)", ("cp-rank/r2mse-s0", "cp-rank/r2mse-s1"),
-        "ddfg train algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
+        f"ddfg train {OLD} algo.cp_rank=2 algo.td_over_weight=1 algo.td_over_weight_finish=null "
         "run.seed=K (stopped: seed 0 at 1.03M, seed 1 at 1.01M)"),
     Arm("ddfg (rank 2, plain MSE, replay 500)", _seeds("cp-rank/st-r2r500", 0, 1),
         f"{_EXP}rank2-stated.yaml run.seed=K run.total_env_steps=1000000 "
         "(seed 1 stopped at 746k)"),
     Arm("ddfg (rank 2, replay 500, early bias)", _seeds("cp-rank/st-r2bias", 0, 1),
         f"{_EXP}rank2-stated-bias.yaml run.seed=K (stopped at 567k, 555k)"),
-    Arm("ddfg (rank2-stated-u8.yaml)", _seeds("cp-rank/st-r2u8", 0, 1),
-        f"{_EXP}rank2-stated-u8.yaml run.seed=K (stopped at 1M)"),
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
         "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
 )  # fmt: skip
@@ -390,34 +406,33 @@ def render(figures: Path | None = None) -> str:
 
 NOTES = """## Reading the table
 
+- **The default DDFG** (since 2026-12-24: CP rank 2, the paper's plain MSE, a per-episode
+  action bias over the first 200k env steps, DCG's replay of 500 episodes, 2 gradient steps
+  per new episode; experiments/log.md §11-§14) leaves the "never catch" plateau on both rule
+  sets. On the stated rules it is level with DCG at 500k (53.1 ± 0.2 against 52.8 ± 0.4),
+  1.3 below DCG's one seed at 1M (55.4 ± 0.1 against 56.7) and 56.4 ± 0.1 at 2M (seeds 0, 1,
+  which the config was chosen on). On the code's rules, on seeds 5 and 6 that no run had
+  used, it passes 10 at 216k and 218k (the paper's 111k-289k) and stands 52.3 ± 0.5 at 530k
+  (the paper's 22.2 ± 13.8 at the same budget).
 - **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
-  leaves the "never catch" plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed
-  leave it too, and DCG and SOPCG stand above our DDFG at 500k (DDFG reaches 45 by 2M, its
-  optimistic Q loss being annealed to the plain MSE over 300k-1M). On the code's rules our
-  default DDFG and VDN stay on the plateau, as the paper's VDN does: the paper's ordering is
-  a property of its code's rules, where a capture needs agents that keep catching.
+  leaves the plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed leave it too. The
+  default until 2026-12-24 (rank 1, the optimistic Q loss annealed to the plain MSE over
+  300k-1M) stood 24 below DCG at 500k (28.8) and reached 45 by 2M; on the code's rules it and
+  VDN stay on the plateau, as the paper's VDN does: the paper's ordering is a property of its
+  code's rules, where a capture needs agents that keep catching.
 - **DDFG's CP rank decides whether the plain MSE leaves the plateau.** At rank 1 (the
-  default, the paper's code) a pair's table a(u_i) b(u_j) cannot hold "both catch: good,
-  one: bad", and DDFG needs the optimistic loss; at rank 2 (`algo.cp_rank=2`) the paper's
-  plain MSE takes it off the plateau on the stated rules (50.5 ± 0.2 at 500k and 54.2 ± 1.3
-  at 1M on seeds 0, 1; DCG's symmetric pair tables are rank 2 too), and the codes-rules
-  recipe needs no optimism (experiments/log.md §11, §12).
-- **No DDFG config leads on both rule sets yet.** The codes-rules recipe (56.2 ± 0.1 at 2M
-  on unseen seeds there) stays below DCG on the stated rules (49.4 at 500k, 52.6 at 1M, one
-  seed; its late phase costs a dip); rank 2 with the plain MSE is 2-3 below DCG at 500k and 1M; with
-  DCG's replay of 500 episodes seed 0 is above DCG (53.6 at 500k, 56.0 at 1M) but seed 1
-  never leaves the plateau. With the action bias early and two gradient steps per episode
-  (`experiments/configs/rank2-stated-u8.yaml`) both seeds leave it and are level with DCG
-  at 500k (53.1 ± 0.2 against 52.8 ± 0.4), 1.3 below it at 1M (55.4 ± 0.1 against 56.7, one
-  DCG seed; log §13). On the stated rules DCG is still the method to train by 1M. The same
-  file on the code's rules (seeds 5, 6) passes 10 at 216k and 218k and is ahead of the
-  codes-rules recipe to 468k: the candidate for one recipe, wanting 2M on both rule sets.
+  paper's code) a pair's table a(u_i) b(u_j) cannot hold "both catch: good, one: bad", and
+  DDFG needs the optimistic loss; at rank 2 the paper's plain MSE takes it off the plateau
+  on the stated rules (50.5 ± 0.2 at 500k, 54.2 ± 1.3 at 1M, replay 5000, no bias; DCG's
+  symmetric pair tables are rank 2 too), and the codes-rules recipe needs no optimism
+  (experiments/log.md §11, §12). The small replay and the early bias take both seeds off
+  it early; the second gradient step per episode brings the level to DCG's at 500k (§13).
 - **On the code's rules (the like-for-like table) every baseline of ours stays on the
   plateau** (to 1M: DCG, SOPCG, OW-QMIX and CASEC on 2 seeds; to 500k:
   VDN, QMIX, CW-QMIX, QTRAN, QPLEX, RMAPPO on 1), each inside the paper's seed range: the
   paper's VDN, QMIX, CW-QMIX, QTRAN, QPLEX and RMAPPO stay at 0 too, and its DCG, SOPCG,
   OW-QMIX and CASEC pass 10 by 1M on 2 of 4, 1 of 3, 1 of 4 and 1 of 2 seeds (CASEC at
-  926k). Of ours, only DDFG leaves it there (`recipes/codes-rules.yaml`; `rank2-stated-u8.yaml`).
+  926k). Of ours, only DDFG leaves it there (the default; `recipes/codes-rules.yaml`).
 - Two seeds say which methods leave the plateau, not by how much one beats another; one
   seed is an anecdote. "first > 10" is each seed's first evaluation above 10.
 - The learned graph leads the uniform one only where coverage matters (6 factors instead of

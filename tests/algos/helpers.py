@@ -44,6 +44,7 @@ MATRIX_RUN = [
     "run.envs_per_actor=16",
     "eval.episodes=4",
     "replay.q_episodes=500",
+    "replay.updates_per_round=4",  # one-step episodes: DDFG's HO-PP ratio (8) only costs time
     "run.progress=false",
     "metrics.port=0",
 ]

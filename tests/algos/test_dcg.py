@@ -27,14 +27,15 @@ def test_yaml_sets_dcg_defaults():
 
 
 def _pair(symmetric=True):
-    """dcg and ddfg(full, mean scaling, 8 rounds, the plain MSE Q loss of DCG, its symmetric
-    payoffs through ``algo.symmetric_pairs``) holding the same weights."""
+    """dcg and ddfg(full, mean scaling, 8 rounds, DCG's rank 1, the plain MSE Q loss of both
+    defaults, DCG's symmetric payoffs through ``algo.symmetric_pairs``) holding the same
+    weights."""
     torch.manual_seed(0)
     dcg, batch = tiny_batch(C.load_config(None, TINY + ["algo.name=dcg"]))
     cfg = C.load_config(
         None,
         TINY
-        + ["algo.graph_policy=full", "algo.maxplus_iterations=8", "algo.td_over_weight=1"]
+        + ["algo.graph_policy=full", "algo.maxplus_iterations=8", "algo.cp_rank=1"]
         + [f"algo.symmetric_pairs={str(symmetric).lower()}"],
     )
     assert cfg.algo.qtot_scaling == "mean"

@@ -240,6 +240,7 @@ def test_vdn_equals_ddfg_without_sampled_factors():
             "algo.qtot_scaling=sum",
             "algo.lr_q=0.001",
             "algo.td_over_weight=1",  # VDN's plain MSE loss
+            "algo.cp_rank=1",  # VDN's one utility head (rank K: K slots per order)
         ],
     )
     spec = env_spec(cfg_v)
@@ -265,7 +266,7 @@ def test_vdn_equals_ddfg_without_sampled_factors():
         assert lv == pytest.approx(ld, rel=1e-5)
 
     # the default mean scaling: DDFG's Q_tot = (1/N) sum_i Q_i, i.e. VDN with head / N
-    cfg_m = C.load_config(None, TINY_HOPP + ["algo.graph_policy=none"])
+    cfg_m = C.load_config(None, TINY_HOPP + ["algo.graph_policy=none", "algo.cp_rank=1"])
     mean = build(cfg_m, spec)
     mean.net.load_state_dict(vdn.net.state_dict())
     N = spec.n_agents

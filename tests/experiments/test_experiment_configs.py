@@ -42,6 +42,13 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "teams.yaml":
         assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3
+    if path.name == "rank2-stated-u8.yaml":  # log §13, §14: the default since 2026-12-24
+        assert cfg.to_dict() == C.load_config().to_dict()
+    if path.name == "rank1-optimistic.yaml":  # the default until 2026-12-24, its runs' keys
+        a, r = cfg.algo, cfg.replay
+        assert (a.cp_rank, a.td_over_weight, a.td_over_weight_finish) == (1, 0.1, 1.0)
+        assert (a.td_over_anneal_start, a.td_over_anneal_steps) == (300_000, 700_000)
+        assert a.explore_bias_std == 0.0 and (r.q_episodes, r.updates_per_round) == (5000, 4)
     if path.name == "rank2-stated.yaml":  # the arms st-r2r500-sK of log §12, stated rules
         assert (cfg.algo.cp_rank, cfg.algo.td_over_weight, cfg.replay.q_episodes) == (2, 1.0, 500)
         assert cfg.algo.td_over_weight_finish is None

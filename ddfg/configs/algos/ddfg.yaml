@@ -6,7 +6,10 @@ algo:
   max_order: 3               # Dmax
   n_factors: null            # M; null = floor(C(N, Dmax) * factor_fraction)
   factor_fraction: 0.3
-  cp_rank: 1                 # K
+  cp_rank: 2                 # K: rank 2 pair tables can hold "both catch: good, one: bad"
+  explore_bias_std: 3.0      # each training episode leans one way for its whole length,
+  explore_bias_anneal_start: 100000  # falling to 0 over 100k-200k env steps: it finds the
+  explore_bias_anneal_steps: 100000  # first joint catches; the small replay soon drops its reckless ones
   qtot_scaling: mean         # mean (per order, summed over orders) | sum
   maxplus_iterations: 4
   maxplus_damping: 0.0
@@ -27,10 +30,13 @@ algo:
   symmetric_pairs: false    # true: order-2 payoffs (f_ij + f_ji) / 2, DCG's (rank 2K)
   cp_root: true              # signed k-th root per CP slot; false: raw products (paper's code)
   v_shared_rnn: false        # true: V's TD gradients train the RNN too (one optimiser, one clip)
-  td_over_weight: 0.1        # optimistic Q loss: TD errors where Q_tot > target weigh 0.1 (1: the paper's MSE)
-  td_over_weight_finish: 1.0 # anneal td_over_weight linearly to this (null: constant) ...
+  td_over_weight: 1.0        # the paper's MSE; < 1: optimistic (TD errors where Q_tot > target weigh less)
+  td_over_weight_finish: null # anneal td_over_weight linearly to this (null: constant) ...
   td_over_anneal_start: 300000  # ... from this env step ...
-  td_over_anneal_steps: 700000  # ... over this many env steps (1M on: the paper's MSE)
+  td_over_anneal_steps: 700000  # ... over this many env steps
   td_over_late_weight: null  # from td_over_late_start on, this weight (> 1: pessimistic); null: off
   td_over_late_start: 1000000
   overlap_graph_update: true # graph update in a 2nd thread beside the Q steps (Q as of round start)
+replay:
+  q_episodes: 500            # DCG's replay: a small replay forgets the bias's reckless catches soon
+  updates_per_round: 8       # 2 gradient steps per new episode (default.yaml: 1)

@@ -23,3 +23,6 @@ algo:
   explore_bias_std: 3.0        # each training episode leans one way for its whole length
   explore_bias_anneal_start: 700000  # then off: by then the replay holds joint catches
   explore_bias_anneal_steps: 1       # and the bias adds only reckless ones
+replay:                        # the replay its runs had
+  q_episodes: 5000
+  updates_per_round: 4

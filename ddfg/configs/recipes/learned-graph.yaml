@@ -15,3 +15,12 @@ algo:
   graph_policy: learned
   lr_graph: 0.0001
   graph_advantage: marginal    # Q_tot of the greedy choice with the factor minus without it
+  # the settings its runs had (the default DDFG's before 2026-12-24): CP rank 1, the
+  # optimistic loss annealed to the MSE over 300k-1M, no action bias, replay 5000, 4 updates
+  cp_rank: 1
+  td_over_weight: 0.1
+  td_over_weight_finish: 1.0
+  explore_bias_std: 0.0
+replay:
+  q_episodes: 5000
+  updates_per_round: 4

@@ -24,7 +24,11 @@ algo:
   v_shared_rnn: true         # V's TD gradients train the RNN, one optimiser (914fbee)
   maxplus_variant: paper_code  # factor messages first, over all partner actions; anytime
                              # from iteration 1 (not an exact maximiser: see experiments/log.md)
+  cp_rank: 1                 # rank-1 CP heads
+  explore_bias_std: 0.0      # epsilon-greedy only
 replay:
+  q_episodes: 5000
+  updates_per_round: 4
   warmup_episodes: 32        # 32 episodes owed no update: the first round after episode 36
 eval:
   graph: topk                # each factor's 3 most probable agents

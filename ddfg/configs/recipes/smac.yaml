@@ -21,6 +21,12 @@ algo:
   gae_lambda: 0.95
   td_over_weight: 1.0
   td_over_weight_finish: null
+  # the settings its runs had (the HO-PP default since 2026-12-24: rank 2, the bias, replay 500, 8 updates)
+  cp_rank: 1
+  explore_bias_std: 0.0
+replay:
+  q_episodes: 5000
+  updates_per_round: 4
 eval:
   every_env_steps: 20000
   episodes: 32

@@ -15,8 +15,8 @@ from ddfg.records import read_jsonl
 from launch.local import train_local
 from tests.algos.helpers import LOCAL_HOPP, TINY, greedy_joint_action, matrix_game, tiny_batch
 
-# the paper's plain MSE loss: the claim is about the factors, not the optimistic loss
-# epsilon-greedy only: a per-episode action bias can lead even additive Q to the optimum
+# the default's plain MSE, epsilon-greedy only: the claim is about the factors, and a
+# per-episode action bias can lead even additive Q to the optimum
 RO_GAME = matrix_game(
     2000, 1500, "algo.n_factors=2", "eval.graph=mode", "run.seed=0", "algo.explore_bias_std=0"
 )

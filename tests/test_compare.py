@@ -47,6 +47,24 @@ def test_statistic_plateau_exits_and_copies_counted_once(tmp_path):
         load_paper("p=-2_r=0", path=csv)
 
 
+def test_the_paper_file_is_read_once_yet_a_rewritten_file_is_read_again(tmp_path):
+    """load_paper keeps the parsed file (a report asks it dozens of times): what a caller
+    does to a returned curve never reaches the next caller, and a file rewritten in place
+    (another size) gives its new runs."""
+    csv = tmp_path / "c.csv.gz"
+    _paper_csv(csv, [("Predator_prey", "p=-1_r=0", "ddfg", 1, 1000, 5.0)])
+    first = load_paper("p=-1_r=0", path=csv)
+    first["1"].append((2000, 99.0))
+    first["9"] = []
+    assert load_paper("p=-1_r=0", path=csv) == {"1": [(1000, 5.0)]}
+    _paper_csv(
+        csv,
+        [("Predator_prey", "p=-1_r=0", "ddfg", 1, 1000, s) for s in (7.0,)]
+        + [("Predator_prey", "p=-1_r=0", "ddfg", 2, 1000, 8.25)],
+    )
+    assert load_paper("p=-1_r=0", path=csv) == {"1": [(1000, 7.0)], "2": [(1000, 8.25)]}
+
+
 def test_compare_cli_prints_both_tables_and_writes_the_figure(tmp_path, capsys):
     csv = tmp_path / "c.csv.gz"
     _paper_csv(

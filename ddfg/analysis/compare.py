@@ -10,6 +10,7 @@ that are exact copies (the released p=-1 DDFG files hold seeds 1 and 2 twice) co
 from __future__ import annotations
 
 import csv
+import functools
 import gzip
 import math
 from importlib.resources import files
@@ -28,38 +29,52 @@ def load_paper(
     """The paper's runs of ``algo`` at ``setting`` (e.g. ``p=-1_r=0``), one curve per
     distinct seed: {seed: [(env_steps, value), ...]}. Raises ValueError naming the
     settings and algorithms there are when nothing matches."""
-    runs: dict[str, Curve] = {}
-    settings, algos = set(), set()
     if not Path(path).exists():
         raise ValueError(
             f"the paper's curves are not at {path} (a checkout has them in "
             "data/; elsewhere pass --curves FILE)"
         )
-    with gzip.open(path, "rt") as f:
-        for row in csv.DictReader(f):
-            if row["env"] != env:
-                continue
-            settings.add(row["setting"])
-            if row["setting"] == setting:
-                algos.add(row["algo"])
-                if row["algo"] == algo:
-                    runs.setdefault(row["seed"], []).append(
-                        (int(row["env_steps"]), float(row["value"]))
-                    )
-    if not runs:
-        if setting not in settings:
-            raise ValueError(
-                f"no paper setting {setting!r} for {env} (there are: {', '.join(sorted(settings))})"
-            )
+    stat = Path(path).stat()
+    index = _paper_index(str(Path(path).resolve()), stat.st_mtime_ns, stat.st_size)
+    settings = index.get(env, {})
+    if setting not in settings:
         raise ValueError(
-            f"no paper runs of {algo!r} at {setting} (there are: {', '.join(sorted(algos))})"
+            f"no paper setting {setting!r} for {env} (there are: {', '.join(sorted(settings))})"
         )
-    distinct: dict[str, Curve] = {}
-    for seed in sorted(runs, key=lambda s: (len(s), s)):
-        curve = sorted(runs[seed])
-        if not any(_copies(curve, c) for c in distinct.values()):
-            distinct[seed] = curve
-    return distinct
+    if algo not in settings[setting]:
+        raise ValueError(
+            f"no paper runs of {algo!r} at {setting} (there are: "
+            f"{', '.join(sorted(settings[setting]))})"
+        )
+    return {seed: list(curve) for seed, curve in settings[setting][algo].items()}
+
+
+@functools.lru_cache(maxsize=4)
+def _paper_index(path: str, mtime_ns: int, size: int) -> dict[str, dict[str, dict[str, dict]]]:
+    """Every run in the curves file, read once per file version (a report asks for dozens
+    of settings and algorithms; the file has 359k rows): {env: {setting: {algo: {seed:
+    curve}}}}, each algorithm's seeds with exact copies dropped. ``mtime_ns`` and ``size``
+    are the cache key: a rewritten file is read again."""
+    rows: dict[str, dict[str, dict[str, dict[str, Curve]]]] = {}
+    with gzip.open(path, "rt", newline="") as f:
+        reader = csv.reader(f)
+        col = {name: i for i, name in enumerate(next(reader))}
+        e, st, a, sd, x, v = (
+            col[k] for k in ("env", "setting", "algo", "seed", "env_steps", "value")
+        )
+        for row in reader:
+            runs = rows.setdefault(row[e], {}).setdefault(row[st], {}).setdefault(row[a], {})
+            runs.setdefault(row[sd], []).append((int(row[x]), float(row[v])))
+    for settings in rows.values():
+        for algos in settings.values():
+            for algo, runs in algos.items():
+                distinct: dict[str, Curve] = {}
+                for seed in sorted(runs, key=lambda s: (len(s), s)):
+                    curve = sorted(runs[seed])
+                    if not any(_copies(curve, c) for c in distinct.values()):
+                        distinct[seed] = curve
+                algos[algo] = distinct
+    return rows
 
 
 def _copies(a: Curve, b: Curve) -> bool:

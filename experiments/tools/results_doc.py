@@ -412,8 +412,8 @@ NOTES = """## Reading the table
   sets. On the stated rules it is level with DCG at 500k (53.1 ± 0.2 against 52.8 ± 0.4),
   1.3 below DCG's one seed at 1M (55.4 ± 0.1 against 56.7) and 56.4 ± 0.1 at 2M (seeds 0, 1,
   which the config was chosen on). On the code's rules, on seeds 5 and 6 that no run had
-  used, it passes 10 at 216k and 218k (the paper's 111k-289k) and stands 52.3 ± 0.5 at 530k
-  (the paper's 22.2 ± 13.8 at the same budget).
+  used, it passes 10 at 216k and 218k (the paper's 111k-289k) and reaches 56.0 ± 0.2 at 2M
+  (the paper's 44.7 ± 6.1).
 - **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
   leaves the plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed leave it too. The
   default until 2026-12-24 (rank 1, the optimistic Q loss annealed to the plain MSE over

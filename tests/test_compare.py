@@ -59,8 +59,10 @@ def test_the_paper_file_is_read_once_yet_a_rewritten_file_is_read_again(tmp_path
     assert load_paper("p=-1_r=0", path=csv) == {"1": [(1000, 5.0)]}
     _paper_csv(
         csv,
-        [("Predator_prey", "p=-1_r=0", "ddfg", 1, 1000, s) for s in (7.0,)]
-        + [("Predator_prey", "p=-1_r=0", "ddfg", 2, 1000, 8.25)],
+        [
+            ("Predator_prey", "p=-1_r=0", "ddfg", 1, 1000, 7.0),
+            ("Predator_prey", "p=-1_r=0", "ddfg", 2, 1000, 8.25),
+        ],
     )
     assert load_paper("p=-1_r=0", path=csv) == {"1": [(1000, 7.0)], "2": [(1000, 8.25)]}
 

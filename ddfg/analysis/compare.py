@@ -68,13 +68,18 @@ def _paper_index(path: str, mtime_ns: int, size: int) -> dict[str, dict[str, dic
     for settings in rows.values():
         for algos in settings.values():
             for algo, runs in algos.items():
-                distinct: dict[str, Curve] = {}
-                for seed in sorted(runs, key=lambda s: (len(s), s)):
-                    curve = sorted(runs[seed])
-                    if not any(_copies(curve, c) for c in distinct.values()):
-                        distinct[seed] = curve
-                algos[algo] = distinct
+                algos[algo] = _distinct(runs)
     return rows
+
+
+def _distinct(runs: dict[str, Curve]) -> dict[str, Curve]:
+    """The runs sorted by step, a seed that copies an earlier one dropped."""
+    distinct: dict[str, Curve] = {}
+    for seed in sorted(runs, key=lambda s: (len(s), s)):
+        curve = sorted(runs[seed])
+        if not any(_copies(curve, c) for c in distinct.values()):
+            distinct[seed] = curve
+    return distinct
 
 
 def _copies(a: Curve, b: Curve) -> bool:

@@ -4,6 +4,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# pytest-xdist workers: most slow tests wait on child processes, so two workers overlap them
+# on two cores; PYTEST_WORKERS=0 runs in one process (clearer tracebacks when debugging)
+PYTEST_WORKERS ?= 2
 
 .PHONY: run test bench lint setup clean
 
@@ -23,7 +26,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all $(if $(BASELINE),--baseline $(BASELINE))

@@ -149,14 +149,16 @@ def check_offline(items, spec: EpisodeSpec, cap: int) -> None:
             raise AssertionError(f"a {reason} case passed validation")
 
 
-def settled(mport: int, timeout_s: float = 10.0) -> dict | None:
-    """The learner's metrics once two scrapes half a second apart agree."""
+def settled(mport: int, rested=lambda m: True, timeout_s: float = 30.0) -> dict | None:
+    """The learner's metrics once two scrapes half a second apart agree and ``rested``
+    holds of them (two equal scrapes alone can fall inside a long update round, with an
+    episode counted as received but not yet in the replay)."""
     deadline = time.monotonic() + timeout_s
     prev = scrape(mport)
     while time.monotonic() < deadline:
         time.sleep(0.5)
         cur = scrape(mport)
-        if cur is not None and cur == prev:
+        if cur is not None and cur == prev and rested(cur):
             return cur
         prev = cur
     return None
@@ -240,12 +242,23 @@ def test_1000_malformed_messages_never_reach_a_buffer(tmp_path):
         # freeze the actors so the learner's counts come to rest, then read them
         for p in launcher.actors.values():
             os.kill(p.pid, signal.SIGSTOP)
+        q_cap = cfg.replay.q_episodes
         try:
-            m = settled(mport)
+            m = settled(
+                mport,
+                lambda m: (
+                    m.get("ddfg_replay_episodes{buffer=q}")
+                    == min(m.get("ddfg_episodes_received_total", -1), q_cap)
+                ),
+            )
         finally:
             for p in launcher.actors.values():
                 os.kill(p.pid, signal.SIGCONT)
-        assert m is not None, "the learner's counts did not come to rest"
+        # the replay gauge is set after each update loop: resting means it caught up
+        assert m is not None, (
+            "the counts never came to rest with every accepted episode in the Q replay",
+            scrape(mport),
+        )
         got = {r: rejected(m, r) for r in want}
         assert rejected(m, "queue_full") == 0, got
         assert got == dict(want), (got, dict(want))

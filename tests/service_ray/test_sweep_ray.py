@@ -21,7 +21,8 @@ from tests.service_ray.raytools import (  # noqa: E402
     wait_until,
 )
 
-pytestmark = pytest.mark.slow
+# one Ray cluster on the machine at a time, whatever the pytest-xdist workers
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 
 @pytest.mark.timeout(400)

@@ -31,7 +31,8 @@ from tests.service_ray.raytools import (  # noqa: E402
     wait_until,
 )
 
-pytestmark = pytest.mark.slow
+# one Ray cluster on the machine at a time, whatever the pytest-xdist workers
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 BOTH = {"actor/0", "actor/1"}
 

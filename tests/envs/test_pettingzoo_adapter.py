@@ -402,6 +402,7 @@ def test_cli_train_with_a_bad_factory_names_it_and_leaves_no_run_dir(tmp_path):
             "env.factory=no_such_package.envs:parallel_env",
             f"run.dir={run_dir}",
             "run.progress=false",
+            "metrics.port=0",  # not the default's 9100: another test may hold it
         ],
         capture_output=True,
         text=True,

@@ -178,6 +178,7 @@ def test_a_full_disk_stops_the_run_in_one_line_with_its_last_good_checkpoint(
             "train",
             *TINY,
             "run.mode=local",
+            "metrics.port=0",  # not the default's 9100: another test may hold it
             f"run.dir={run_dir}",
             "run.total_env_steps=10000000",
             "replay.persist=true",

@@ -120,9 +120,12 @@ ROWS = (
         ("cp-rank/st-r2r500-s0", "cp-rank/st-r2r500-s1"), 500_000, ("p=-1_r=0", "ddfg"),
         "ddfg train --config experiments/configs/rank2-stated.yaml run.seed=K",
         "seed 1 never leaves the plateau (to 746k); seed 0: 56.0 at 1M"),
-    Row("DCG, p = -1 (the grid to 1M)", STATED, ("stated-1m/dcg-1m-s0",), 1_000_000,
-        ("p=-1_r=0", "dcg"), "ddfg train algo.name=dcg run.total_env_steps=1000000",
-        "one seed, resumed at 500k (the shipped model's run)"),
+    Row("DCG, p = -1, to 1M", STATED, ("stated-1m/dcg-1m-s0", "stated-1m/dcg-1m-s1"),
+        1_000_000, ("p=-1_r=0", "dcg"),
+        "ddfg train algo.name=dcg run.seed=K run.total_env_steps=1000000",
+        "seed 0 resumed at 500k (the shipped model's run); seed 1 from scratch (code of "
+        "50e965b) never leaves the plateau, where the grid's seed 1 (code of 2026-12-20) "
+        "did by 500k"),
     *(
         Row(f"{name}, p = -1", CODES,
             tuple(f"codes-rules-baselines/cr-{algo}-s{k}" for k in range(seeds)), budget,
@@ -231,8 +234,9 @@ STATED_ARMS = (
         "(seed 1 stopped at 746k)"),
     Arm("ddfg (rank 2, replay 500, early bias)", _seeds("cp-rank/st-r2bias", 0, 1),
         f"{_EXP}rank2-stated-bias.yaml run.seed=K (stopped at 567k, 555k)"),
-    Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0",),
-        "ddfg train algo.name=dcg run.total_env_steps=1000000 (resumed at 500k)"),
+    Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0", "stated-1m/dcg-1m-s1"),
+        "ddfg train algo.name=dcg run.seed=K run.total_env_steps=1000000 (seed 0 resumed "
+        "at 500k, seed 1 from scratch)"),
 )  # fmt: skip
 HOPP_TABLES = (
     ("The like-for-like table: the code's rules", "codes-rules", CODES_ARMS),

@@ -127,6 +127,14 @@ ROWS = (
         "50e965b) never leaves the plateau, where the grid's seed 1 (code of 2026-12-20) "
         "did by 500k"),
     *(
+        Row(f"{name}, p = -1, to 1M", STATED,
+            (f"stated-1m/{algo}-1m-s0", f"stated-1m/{algo}-1m-s1"), 1_000_000,
+            ("p=-1_r=0", algo.replace("_", "-")),
+            f"ddfg train algo.name={algo} run.seed=K run.total_env_steps=1000000",
+            "from scratch (code of 50e965b; the grid's 500k runs kept no replay)")
+        for algo, name in (("sopcg", "SOPCG"), ("cw_qmix", "CW-QMIX"), ("vdn", "VDN"))
+    ),
+    *(
         Row(f"{name}, p = -1", CODES,
             tuple(f"codes-rules-baselines/cr-{algo}-s{k}" for k in range(seeds)), budget,
             ("p=-1_r=0", algo.replace("_", "-")), f"ddfg train algo.name={algo} {_CR}",
@@ -237,6 +245,11 @@ STATED_ARMS = (
     Arm("dcg (to 1M)", ("stated-1m/dcg-1m-s0", "stated-1m/dcg-1m-s1"),
         "ddfg train algo.name=dcg run.seed=K run.total_env_steps=1000000 (seed 0 resumed "
         "at 500k, seed 1 from scratch)"),
+    *(
+        Arm(f"{algo} (to 1M)", _seeds(f"stated-1m/{algo}-1m", 0, 1),
+            f"ddfg train algo.name={algo} run.seed=K run.total_env_steps=1000000 (from scratch)")
+        for algo in ("sopcg", "cw_qmix", "vdn")
+    ),
 )  # fmt: skip
 HOPP_TABLES = (
     ("The like-for-like table: the code's rules", "codes-rules", CODES_ARMS),

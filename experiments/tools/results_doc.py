@@ -50,6 +50,10 @@ OLD = "--config experiments/configs/rank1-optimistic.yaml"
 OLD_NAME = "DDFG, rank 1 + optimistic loss (the default until 2026-12-24)"
 _U8 = ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1")
 _DEFAULT_NOTE = "the config was chosen on seeds 0, 1 (experiments/log.md §13)"
+# runs a row or arm names that are still going (issue 34 item 3): shown once packed
+PENDING = frozenset(
+    f"stated-1m/{algo}-1m-s{k}" for algo in ("sopcg", "cw_qmix", "vdn") for k in (0, 1)
+)
 ROWS = (
     *(
         Row("DDFG, default config, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),

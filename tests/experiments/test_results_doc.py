@@ -26,9 +26,7 @@ def test_every_row_names_runs_that_are_committed_or_pending():
     for archive in results_doc.RESULTS.glob("*.tar.gz"):
         with tarfile.open(archive) as tar:
             committed |= {m.name.rsplit("/", 1)[0] for m in tar if m.name.endswith("metrics.jsonl")}
-    pending = {
-        r for row in results_doc.ROWS for r in row.runs if r.startswith("codes-rules-baselines/")
-    }
+    pending = results_doc.PENDING
     arms = [a for _, _, arms in results_doc.HOPP_TABLES for a in arms]
     for run in [r for row in results_doc.ROWS for r in row.runs] + [
         r for a in arms for r in a.runs

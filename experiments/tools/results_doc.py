@@ -50,10 +50,15 @@ OLD = "--config experiments/configs/rank1-optimistic.yaml"
 OLD_NAME = "DDFG, rank 1 + optimistic loss (the default until 2026-12-24)"
 _U8 = ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1")
 _DEFAULT_NOTE = "the config was chosen on seeds 0, 1 (experiments/log.md §13)"
+
+
+def _seeds(run: str, *ks: int) -> tuple[str, ...]:
+    """STUDY/NAME-sK for each seed K."""
+    return tuple(f"{run}-s{k}" for k in ks)
+
+
 # runs a row or arm names that are still going (issue 34 item 3): shown once packed
-PENDING = frozenset(
-    f"stated-1m/{algo}-1m-s{k}" for algo in ("sopcg", "cw_qmix", "vdn") for k in (0, 1)
-)
+PENDING = frozenset(("stated-1m/sopcg-1m-s1", "stated-1m/cw_qmix-1m-s1"))
 ROWS = (
     *(
         Row("DDFG, default config, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),
@@ -131,8 +136,7 @@ ROWS = (
         "50e965b) never leaves the plateau, where the grid's seed 1 (code of 2026-12-20) "
         "did by 500k"),
     *(
-        Row(f"{name}, p = -1, to 1M", STATED,
-            (f"stated-1m/{algo}-1m-s0", f"stated-1m/{algo}-1m-s1"), 1_000_000,
+        Row(f"{name}, p = -1, to 1M", STATED, _seeds(f"stated-1m/{algo}-1m", 0, 1), 1_000_000,
             ("p=-1_r=0", algo.replace("_", "-")),
             f"ddfg train algo.name={algo} run.seed=K run.total_env_steps=1000000",
             "from scratch (code of 50e965b; the grid's 500k runs kept no replay)")
@@ -178,11 +182,6 @@ PACKED_WITHOUT_CONFIG = {"env": {"name": "hopp", "penalty": -1.0, "time_penalty"
 # the budget of its shortest run
 _RECIPE = "ddfg train --config deploy/configs/recipes/codes-rules.yaml"
 _EXP = "ddfg train --config experiments/configs/"
-
-
-def _seeds(run: str, *ks: int) -> tuple[str, ...]:
-    """STUDY/NAME-sK for each seed K."""
-    return tuple(f"{run}-s{k}" for k in ks)
 
 
 CODES_ARMS = (

@@ -139,10 +139,17 @@ def test_killed_actor_restarts_and_ctrl_c_stops_the_run(head, tmp_path):
 
         assert wait_until(recovered, 90), (lowest, obs.events(), log.read_text()[-3000:])
         print(f"actor back after {time.monotonic() - t_kill:.1f}s")
-        ev = [(k, alive) for t, k, alive in obs.events() if t >= t_kill]
-        gone = [k for k, alive in ev if not alive and k.startswith("actor/")]
-        assert gone, ev
-        assert (gone[0], True) in ev[ev.index((gone[0], False)) :], ev  # the same id is back
+
+        def since_kill() -> list[tuple[str, bool]]:
+            return [(k, alive) for t, k, alive in obs.events() if t >= t_kill]
+
+        def same_id_back() -> bool:
+            # our own subscriber may hear the token after the learner's gauge moved
+            ev = since_kill()
+            gone = [k for k, alive in ev if not alive and k.startswith("actor/")]
+            return bool(gone) and (gone[0], True) in ev[ev.index((gone[0], False)) :]
+
+        assert wait_until(same_id_back, 20), since_kill()
         after = head.renv.actor_pids()
         assert len(after) == 2 and before[0] not in after, (before, after)
         # training goes on, with episodes from both actors

@@ -50,8 +50,8 @@ UPDATE_STAGES = [
     ("group_factors", "factors.group -> group_factors on the stored adjacency"),
     ("factor_heads", "build_factors (online): gather_hidden + CP heads (with grad)"),
     ("q_taken", "Factors.value_at(taken actions): Q_tot of the batch"),
-    ("dense_tables", "Factors.graph: dense CP tables, scaling, merge_duplicates"),
-    ("max_plus", "max_plus (numba kernel, serial) on all 8 x 201 graphs"),
+    ("dense_tables", "Factors.graph on the bootstrapped rows: dense CP tables, scaling, merge"),
+    ("max_plus", "max_plus (numba kernel, serial) on the 8 x 200 graphs a target reads"),
     ("target_rnn", "target AgentRNN.forward (no grad)"),
     ("target_heads", "target build_factors + value_at(u*) (no grad)"),
     ("target_v", "factor_v with the target V heads (no grad)"),
@@ -113,11 +113,13 @@ def staged_update(algo, batch) -> dict[str, float]:
     import torch
     from torch import nn
 
-    from ddfg.algos.ops import masked_mean, prev_actions, td_loss
+    from ddfg import schedule
+    from ddfg.algos.ops import bootstrap_steps, masked_mean, prev_actions, td_loss
     from ddfg.method.factors import build_factors, factor_v, group
     from ddfg.method.maxplus import max_plus
 
     a, net = algo.cfg.algo, algo.net
+    assert not algo.v_shared, "the stage trace follows update's separate V step"
     marks = [time.perf_counter()]
 
     def mark():
@@ -145,9 +147,12 @@ def staged_update(algo, batch) -> dict[str, float]:
     taken = torch.cat([actions, torch.zeros(B, 1, N, dtype=torch.long)], 1).reshape(G, N)
     q = f.value_at(taken).reshape(B, T1)[:, :T]
     mark()
-    fg = f.graph(avail)
+    # as update does: max-plus only on the rows a TD target reads
+    rows = bootstrap_steps(mask).reshape(-1).nonzero().squeeze(1)
+    fg = f.rows(rows).graph(avail[rows])
     mark()
-    u_star, _ = max_plus(fg, iterations=net.iterations, damping=net.damping)
+    u_star = torch.zeros(G, N, dtype=torch.long)
+    u_star[rows], _ = max_plus(fg, iterations=net.iterations, damping=net.damping)
     mark()
     with torch.no_grad():
         h_t = algo.target.rnn(obs, prev).reshape(G, N, H)
@@ -161,7 +166,8 @@ def staged_update(algo, batch) -> dict[str, float]:
         v_next, _ = factor_v(algo.target_v, h_t, groups, f.n_factors, f.scale)
         y_v = rewards + a.gamma * cont * v_next.reshape(B, T1)[:, 1:]
         mark()
-    loss_q = td_loss(q, y, mask, algo.td_over_weight)
+    over_weight = schedule.learner_values(a, 0)["td_over_weight"]
+    loss_q = td_loss(q, y, mask, over_weight)
     algo.q_opt.zero_grad(set_to_none=True)
     loss_q.backward()
     mark()

@@ -24,12 +24,16 @@ LEARNED = ["algo.graph_policy=learned"]
 
 
 def default_setup(overrides: list[str] | None = None):
-    """(cfg, spec) of the default config with the learned graph policy: HO-PP, N=9, A=6,
-    M=25, Dmax=3."""
+    """(cfg, spec) of the default config with the learned graph policy (DDFG; another
+    ``algo.name`` in ``overrides``: its defaults): HO-PP, N=9, A=6, M=25, Dmax=3."""
     from ddfg.config import load_config
     from ddfg.envs.registry import env_spec
 
-    cfg = load_config(None, [*LEARNED, *(overrides or [])])
+    overrides = list(overrides or [])
+    names = [o.split("=", 1)[1] for o in overrides if o.startswith("algo.name=")]
+    # the graph policy is DDFG's key: another algorithm's config refuses it
+    learned = LEARNED if names[-1:] in ([], ["ddfg"]) else []
+    cfg = load_config(None, [*learned, *overrides])
     return cfg, env_spec(cfg)
 
 

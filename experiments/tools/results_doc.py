@@ -58,7 +58,7 @@ def _seeds(run: str, *ks: int) -> tuple[str, ...]:
 
 
 # runs a row or arm names that are still going (issue 34 item 3): shown once packed
-PENDING = frozenset(("stated-1m/cw_qmix-1m-s1",))
+PENDING: frozenset[str] = frozenset()
 ROWS = (
     *(
         Row("DDFG, default config, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),

@@ -33,7 +33,11 @@ from protocol.transport import ZenohTransport
 
 log = logging.getLogger("ddfg.actor")
 
-STARVED_S = 5.0  # flow control yields when the learner has taken no episode for this long
+# flow control yields when the learner has taken no episode for this long (at least
+# STARVED_S, and STARVED_ROUNDS of its recent rounds: a learner whose round takes longer
+# than STARVED_S is busy, not starved, and flooding it only fills and drops its queue)
+STARVED_S = 5.0
+STARVED_ROUNDS = 3.0
 
 
 def actor_transport(cfg: C.Config) -> ZenohTransport:
@@ -95,6 +99,7 @@ class ActorService:
         self.update_every = cfg.replay.update_every_episodes
         self._rebase = False
         self._progress_t = time.monotonic()  # when the learner's env steps last moved
+        self._round_s: float | None = None  # recent time between two such moves (EMA)
         # the learner's liveliness: None until its token is first seen
         self.learner_alive: bool | None = None
         self._learner_joined = threading.Event()  # a learner (re)appeared: pull its weights
@@ -133,10 +138,21 @@ class ActorService:
         if fresh_learner or self.learner_steps is None or w.env_steps < self.learner_steps:
             # first weights, or a learner that restarted from an older checkpoint: rebase
             self.base_steps, self.sent_steps = int(w.env_steps), 0
-        if self.learner_steps is None or w.env_steps != self.learner_steps:
-            self._progress_t = time.monotonic()
-        self.learner_steps = int(w.env_steps)
+        self._note_learner_steps(int(w.env_steps), time.monotonic())
         return True
+
+    def _note_learner_steps(self, env_steps: int, now: float) -> None:
+        """The learner's env steps as its weights say: when they move, and how often."""
+        if self.learner_steps is not None and env_steps != self.learner_steps:
+            dt = now - self._progress_t
+            self._round_s = dt if self._round_s is None else 0.8 * self._round_s + 0.2 * dt
+        if self.learner_steps is None or env_steps != self.learner_steps:
+            self._progress_t = now
+        self.learner_steps = env_steps
+
+    def starved_after(self) -> float:
+        """Seconds without the learner's env steps moving after which it counts as starved."""
+        return max(STARVED_S, STARVED_ROUNDS * (self._round_s or 0.0))
 
     def _apply_published(self, data: bytes) -> None:
         try:
@@ -193,7 +209,7 @@ class ActorService:
             with self._lock:
                 (self._learner_runs.add if alive else self._learner_runs.discard)(run)
 
-    def ahead(self) -> bool:
+    def ahead(self, now: float | None = None) -> bool:
         """True while this actor has sent more than its share of what the learner used
         (plus one burst): the learner trains at a fixed update-to-data ratio, so anything
         beyond that would be dropped as surplus."""
@@ -202,7 +218,8 @@ class ActorService:
         if self._rebase:
             self._rebase = False
             self.base_steps, self.sent_steps = self.learner_steps, 0
-        if time.monotonic() - self._progress_t > STARVED_S:
+        now = time.monotonic() if now is None else now
+        if now - self._progress_t > self.starved_after():
             return False  # the learner took nothing for a while: never wait on each other
         n = max(1, len(self.actors_alive))
         share = (self.learner_steps - self.base_steps) / n

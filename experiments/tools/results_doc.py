@@ -432,9 +432,9 @@ NOTES = """## Reading the table
   sets. On the stated rules it is level with DCG at 500k (53.1 ± 0.2 against 52.8 ± 0.4),
   at 1M 0.4 below SOPCG (55.4 ± 0.1 against 55.8 ± 0.2) and above DCG over its two seeds
   (28.4 ± 28.4: seed 0 56.7, seed 1 never leaves the plateau) and CW-QMIX (54.7 ± 0.1), and
-  56.4 ± 0.1 at 2M (seeds 0, 1, which the config was chosen on). On the code's rules, on seeds 5 and 6 that no run had
-  used, it passes 10 at 216k and 218k (the paper's 111k-289k) and reaches 56.0 ± 0.2 at 2M
-  (the paper's 44.7 ± 6.1).
+  56.4 ± 0.1 at 2M (seeds 0, 1, which the config was chosen on). On the code's rules, on
+  seeds 5 and 6 that no run had used, it passes 10 at 216k and 218k (the paper's
+  111k-289k) and reaches 56.0 ± 0.2 at 2M (the paper's 44.7 ± 6.1).
 - **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
   leaves the plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed leave it too. The
   default until 2026-12-24 (rank 1, the optimistic Q loss annealed to the plain MSE over

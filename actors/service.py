@@ -143,10 +143,11 @@ class ActorService:
 
     def _note_learner_steps(self, env_steps: int, now: float) -> None:
         """The learner's env steps as its weights say: when they move, and how often."""
-        if self.learner_steps is not None and env_steps != self.learner_steps:
-            dt = now - self._progress_t
-            self._round_s = dt if self._round_s is None else 0.8 * self._round_s + 0.2 * dt
-        if self.learner_steps is None or env_steps != self.learner_steps:
+        if env_steps != self.learner_steps:
+            if self.learner_steps is not None:
+                dt = now - self._progress_t
+                ema = self._round_s
+                self._round_s = dt if ema is None else 0.8 * ema + 0.2 * dt
             self._progress_t = now
         self.learner_steps = env_steps
 

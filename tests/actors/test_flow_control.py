@@ -47,5 +47,5 @@ def test_a_fast_learner_counts_as_starved_after_five_seconds():
 
 def test_an_actor_within_its_share_never_waits():
     actor, last = _actor_ahead_of(8.0)
-    actor.sent_steps = 60 * 4 // 1  # what the learner took since its base
+    actor.sent_steps = 60 * 4  # what the learner took since its base
     assert not actor.ahead(now=last + 1.0)

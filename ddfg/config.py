@@ -352,6 +352,20 @@ def validate(cfg: Config) -> None:
         "eval.graph",
         f"scores the with-replacement draws; with algo.graph_draws='{draws}' use sample or topk",
     )
+    ff = cfg.eval.factor_fraction
+    if ff is not None:
+        check(ff > 0, "eval.factor_fraction", "must be > 0 or null")
+        uniform = hasattr(cfg.algo, "factor_count") and (
+            cfg.algo.graph_policy == "random" or cfg.eval.graph == "uniform"
+        )
+        check(
+            uniform and cfg.eval.graph in ("sample", "uniform"),
+            "eval.factor_fraction",
+            "draws a denser uniform graph: needs algo.graph_policy=random (or eval.graph=uniform)"
+            " and eval.graph sample | uniform",
+        )
+        scaling = getattr(cfg.algo, "qtot_scaling", "mean")
+        check(scaling == "mean", "eval.factor_fraction", "needs algo.qtot_scaling=mean")
 
 
 def finalize(cfg: Config) -> Config:

@@ -77,7 +77,7 @@ class ActorWorker:
         # z has its own stream: the bias, on or annealed off, leaves the others' draws alone
         self.bias_gen = torch.Generator().manual_seed(seed + 7_919)
         B, N, L = env.n_envs, env.n_agents, env.episode_limit
-        M = policy.n_factors
+        M = policy.adjacency_columns(greedy_graph)
         self.B, self.N, self.M = B, N, M
         self.weights_version = 0
         self.global_env_steps = 0  # the learner's count (sets epsilon); local count otherwise

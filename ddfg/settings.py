@@ -176,6 +176,11 @@ class EvalConfig:
     probable set) | mode (support of its most probable count vector) | topk (each factor's
     Dmax most probable agents, ties at random: the paper's code) | uniform (draw as in
     training from a uniform policy instead: the same Q without the learned graph). See README."""
+    factor_fraction: float | None = None
+    """Evaluation draws floor(C(N, Dmax) x this) factors instead of training's M (null: as
+    training): a denser sampled graph averages the graph noise out of the greedy choice.
+    Uniform draws only (``algo.graph_policy=random`` or ``eval.graph=uniform``), with
+    ``algo.qtot_scaling=mean`` (a sum would outweigh the identity factors)."""
     background: bool = True
     """Evaluate in a thread beside training, on the weights of the moment it was due."""
 

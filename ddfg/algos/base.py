@@ -55,6 +55,11 @@ class Policy(torch.nn.Module):
 
     n_factors: int = 0
 
+    def adjacency_columns(self, greedy_graph: bool) -> int:
+        """M of the adjacency ``act`` returns: ``n_factors`` (DDFG's evaluation may draw
+        more: ``eval.factor_fraction``)."""
+        return self.n_factors
+
     def initial_state(self, batch: int) -> Tensor:
         raise NotImplementedError
 

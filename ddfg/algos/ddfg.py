@@ -204,6 +204,11 @@ class DDFGPolicy(RecurrentPolicy):
             self.n_factors = 0
         else:
             self.n_factors = a.factor_count(N)
+        # evaluation's uniform draws (eval.factor_fraction: denser than training's M, or M)
+        ff = cfg.eval.factor_fraction
+        self.eval_factors = (
+            self.n_factors if ff is None else max(1, int(math.comb(N, a.max_order) * ff))
+        )
         self.graph = None
         if self.kind in ("learned", "random"):
             self.graph = GraphPolicy(
@@ -217,6 +222,9 @@ class DDFGPolicy(RecurrentPolicy):
                 init_gain=a.graph_init_gain,
                 agent_features=spec.agent_state_features,
             )
+
+    def adjacency_columns(self, greedy_graph: bool) -> int:
+        return self.eval_factors if greedy_graph else self.n_factors
 
     def initial_state(self, batch: int) -> Tensor:
         return self.rnn.initial_state(batch)
@@ -250,9 +258,10 @@ class DDFGPolicy(RecurrentPolicy):
                 self.fixed_adj if self.kind == "full" else torch.zeros(N, 0, dtype=torch.bool)
             ).expand(G, -1, -1)
             return adj, torch.zeros(G, adj.shape[-1])
-        if greedy and self.eval_graph == "uniform":
-            # the same Q under a uniform graph: what the learned graph adds, at one checkpoint
-            probs = uniform_probs(alive, self.n_factors)
+        if greedy and (self.eval_graph == "uniform" or self.eval_factors != self.n_factors):
+            # the same Q under a uniform graph: what the learned graph adds, at one checkpoint;
+            # or the uniform policy's draws, eval_factors of them (config allows no other case)
+            probs = uniform_probs(alive, self.eval_factors)
         else:
             probs = self.graph_probs(h, state, alive)
         if greedy and self.eval_graph == "most_probable":

@@ -516,3 +516,61 @@ def test_the_log_probs_of_the_actors_are_the_learners(draws):
     algo = build(cfg, env_spec(cfg))
     batch = random_batch(cfg, algo, 8, store_logp=True)
     assert algo.graph_update(batch)["graph_ratio_dev"] < 1e-5
+
+
+@pytest.mark.parametrize(
+    "extra, why",
+    [
+        (["algo.graph_policy=learned"], "graph_policy=random"),
+        (["algo.qtot_scaling=sum"], "qtot_scaling=mean"),
+        (["eval.graph=topk"], "eval.graph sample"),
+        (["algo.name=dcg"], "graph_policy=random"),
+        ([], "must be > 0"),
+    ],
+)
+def test_a_denser_evaluation_graph_is_refused_where_it_would_change_the_policy(extra, why):
+    ff = "0" if not extra else "1.0"
+    with pytest.raises(C.ConfigError, match=f"eval.factor_fraction.*{why}"):
+        C.load_config(None, [*extra, f"eval.factor_fraction={ff}"])
+
+
+def test_a_denser_evaluation_graph_steadies_the_greedy_choice():
+    """``eval.factor_fraction``: evaluation draws floor(C(N, Dmax) x f) uniform factors
+    (84 at f = 1 for 9 agents) while training keeps M = 25; two draws of the denser graph
+    agree on each agent's greedy action more often than two of training's (the noise of
+    which factors were drawn averages out)."""
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec
+
+    cfg = C.load_config(None, ["eval.factor_fraction=1.0"])
+    torch.manual_seed(0)
+    net = build(cfg, env_spec(cfg)).net
+    G, N, H = 300, cfg.env.n_agents, cfg.algo.hidden_dim
+    assert (net.adjacency_columns(False), net.adjacency_columns(True)) == (25, 84)
+    h, state = torch.randn(G, N, H), torch.randn(G, env_spec(cfg).state_dim)
+    alive, avail = torch.ones(G, N, dtype=torch.bool), torch.ones(G, N, 6, dtype=torch.bool)
+
+    def agreement(greedy: bool) -> float:
+        acts = []
+        for seed in (1, 2):
+            gen = torch.Generator().manual_seed(seed)
+            adj, _ = net.sample_graph(h, state, alive, greedy=greedy, generator=gen)
+            assert adj.shape == (G, N, net.adjacency_columns(greedy))
+            with torch.no_grad():
+                acts.append(net.greedy(net.factors(h, adj), avail))
+        return (acts[0] == acts[1]).float().mean().item()
+
+    sparse, dense = agreement(False), agreement(True)
+    assert dense > sparse + 0.05, (sparse, dense)
+
+
+def test_an_evaluation_on_the_denser_graph_plays_whole_episodes():
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec, make_batch_env
+    from ddfg.rollout import evaluate_policy
+
+    cfg = C.load_config(None, [*TINY, "eval.factor_fraction=1.0"])
+    algo = build(cfg, env_spec(cfg))
+    env = make_batch_env(cfg.env, 3, 0)
+    out = evaluate_policy(env, algo.make_policy(), 3, seed=0)
+    assert np.isfinite(out["test_return_mean"]) and out["test_length_mean"] > 0

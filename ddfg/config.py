@@ -355,17 +355,16 @@ def validate(cfg: Config) -> None:
     ff = cfg.eval.factor_fraction
     if ff is not None:
         check(ff > 0, "eval.factor_fraction", "must be > 0 or null")
-        uniform = hasattr(cfg.algo, "factor_count") and (
-            cfg.algo.graph_policy == "random" or cfg.eval.graph == "uniform"
-        )
+        # a family without DDFG's sampled graph never reads it: a key set for nothing
+        check(hasattr(cfg.algo, "factor_count"), "eval.factor_fraction", "only ddfg reads it")
+        uniform = cfg.algo.graph_policy == "random" or cfg.eval.graph == "uniform"
+        scaling = cfg.algo.qtot_scaling
         check(
-            uniform and cfg.eval.graph in ("sample", "uniform"),
+            not uniform or scaling == "mean",
             "eval.factor_fraction",
-            "draws a denser uniform graph: needs algo.graph_policy=random (or eval.graph=uniform)"
-            " and eval.graph sample | uniform",
+            "needs algo.qtot_scaling=mean (a sum over more factors outweighs the identity "
+            "factors); null keeps training's M",
         )
-        scaling = getattr(cfg.algo, "qtot_scaling", "mean")
-        check(scaling == "mean", "eval.factor_fraction", "needs algo.qtot_scaling=mean")
 
 
 def finalize(cfg: Config) -> Config:

@@ -521,17 +521,33 @@ def test_the_log_probs_of_the_actors_are_the_learners(draws):
 @pytest.mark.parametrize(
     "extra, why",
     [
-        (["algo.graph_policy=learned"], "graph_policy=random"),
         (["algo.qtot_scaling=sum"], "qtot_scaling=mean"),
-        (["eval.graph=topk"], "eval.graph sample"),
-        (["algo.name=dcg"], "graph_policy=random"),
+        (["algo.name=dcg"], "only ddfg reads it"),
         ([], "must be > 0"),
     ],
 )
-def test_a_denser_evaluation_graph_is_refused_where_it_would_change_the_policy(extra, why):
+def test_a_denser_evaluation_graph_is_refused_where_it_would_mislead(extra, why):
     ff = "0" if not extra else "1.0"
     with pytest.raises(C.ConfigError, match=f"eval.factor_fraction.*{why}"):
         C.load_config(None, [*extra, f"eval.factor_fraction={ff}"])
+
+
+@pytest.mark.parametrize(
+    "extra, columns",
+    [
+        (["algo.graph_policy=learned"], 25),  # the policy's own M: its network's outputs
+        (["algo.graph_policy=learned", "eval.graph=uniform"], 84),
+        (["algo.graph_policy=full"], 36),  # every pair, as in training
+        (["algo.graph_policy=random", "algo.qtot_scaling=sum", "eval.factor_fraction=null"], 25),
+    ],
+)
+def test_a_denser_evaluation_graph_is_read_where_evaluation_draws_uniformly(extra, columns):
+    from ddfg.algos import build
+    from ddfg.envs.registry import env_spec
+
+    cfg = C.load_config(None, ["eval.factor_fraction=1.0", *extra])
+    net = build(cfg, env_spec(cfg)).net
+    assert net.adjacency_columns(True) == columns
 
 
 def test_a_denser_evaluation_graph_steadies_the_greedy_choice():

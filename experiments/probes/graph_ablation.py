@@ -7,9 +7,11 @@ arm), and the paired difference of each rule against ``uniform``.
 
 ``sample`` draws from the learned graph policy (training's rule), ``uniform`` from a uniform
 one (what ``algo.graph_policy=random`` draws), ``topk`` takes each factor's Dmax most probable
-agents. The Q function was trained on the learned graph's draws, so ``uniform`` also asks it
-to act on graphs it saw less of: a learned graph ahead here is necessary, not sufficient,
-for it to beat a uniform graph trained as such. Prints one JSON line per rule.
+agents. ``RULE:F`` draws as RULE with ``eval.factor_fraction=F`` (floor(C(N, Dmax) x F)
+uniform factors, e.g. ``uniform:1.0``: 84 for 9 agents, training's 25). The Q function was
+trained on the learned graph's draws, so ``uniform`` also asks it to act on graphs it saw
+less of: a learned graph ahead here is necessary, not sufficient, for it to beat a uniform
+graph trained as such. Prints one JSON line per rule.
 
 Two oracle rules read the env's positions (grid envs: ``agent_positions``), which the graph
 policy itself never sees: ``near`` gives each factor a random anchor agent (distinct
@@ -109,8 +111,12 @@ def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -
     returns: dict[str, list[float]] = {r: [] for r in rules}
     dist: dict[str, list[float]] = {r: [] for r in rules}
     for rule in rules:
-        oracle = rule in ORACLE_RULES
-        _, cfg, algo = load_algo(checkpoint, {"eval": {"graph": "sample" if oracle else rule}})
+        name, _, fraction = rule.partition(":")
+        oracle = name in ORACLE_RULES
+        over = {"graph": "sample" if oracle else name}
+        if fraction:
+            over["factor_fraction"] = float(fraction)
+        _, cfg, algo = load_algo(checkpoint, {"eval": over})
         for seed in seeds:
             torch.manual_seed(seed)  # the graph draws
             env = eval_env(cfg, episodes, seed)
@@ -119,7 +125,7 @@ def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -
                 if not hasattr(env, "agent_positions"):
                     raise SystemExit(f"rule {rule!r} needs a grid env (agent_positions)")
                 rng = np.random.default_rng(seed)
-                policy = _with_oracle(policy, env, rule, cfg.algo.max_order, rng)
+                policy = _with_oracle(policy, env, name, cfg.algo.max_order, rng)
             res = evaluate_policy(env, policy, episodes, seed=seed, per_episode=True)
             returns[rule] += res["test_returns"]
             if "test_factor_distance" in res:
@@ -146,7 +152,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=100, help="per seed")
     p.add_argument("--seeds", default="0,7", help="env seeds (comma-separated)")
     p.add_argument(
-        "--rules", default="sample,uniform,topk", help="eval.graph rules, or the oracles near, prey"
+        "--rules",
+        default="sample,uniform,topk",
+        help="eval.graph rules (RULE:F: with eval.factor_fraction=F), or the oracles near, prey",
     )
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]

@@ -38,6 +38,27 @@ def test_an_untrained_learned_graph_is_uniform_and_the_arms_are_paired(tmp_path)
     assert "factor_distance" in by["sample"]  # HO-PP reports where its factors' agents are
 
 
+def test_a_rule_with_a_factor_fraction_evaluates_on_the_denser_graph(tmp_path, monkeypatch):
+    """``uniform:F``: the same draws at eval.factor_fraction=F, floor(C(3, 3) x F) factors;
+    ``uniform:2`` is training's M (2) and plays the very same episodes as ``uniform``."""
+    run = tmp_path / "run"
+    keys = [*LOCAL_HOPP, f"run.dir={run}", "run.total_env_steps=200", "algo.n_factors=2"]
+    train_local(C.load_config(None, keys))
+    seen = []
+    real = graph_ablation.evaluate_policy
+
+    def spy(env, policy, *a, **k):
+        seen.append(policy.adjacency_columns(True))
+        return real(env, policy, *a, **k)
+
+    monkeypatch.setattr(graph_ablation, "evaluate_policy", spy)
+    rows = graph_ablation.ablate(
+        str(run / "checkpoints" / "latest.pt"), 4, [0], ["uniform:2", "uniform:12", "uniform"]
+    )
+    assert seen == [2, 12, 2]
+    assert rows[0]["minus_uniform"] == 0.0 and rows[0]["return_mean"] == rows[2]["return_mean"]
+
+
 def test_the_oracle_graphs_group_agents_that_stand_near_each_other():
     """``near``: a factor is its anchor and the Dmax - 1 agents nearest it (no closer agent
     left out); ``prey``: a living prey's factor holds its Dmax nearest agents (brute force

@@ -3,7 +3,7 @@ several evaluation-graph rules on the same start states (each env of the same se
 arm), and the paired difference of each rule against ``uniform``.
 
     python -m experiments.probes.graph_ablation runs/X/checkpoints/latest.pt
-        [--episodes 100] [--seeds 0,7] [--rules sample,uniform,topk]
+        [--episodes 100] [--seeds 0,7] [--rules sample,uniform,topk] [--base uniform]
 
 ``sample`` draws from the learned graph policy (training's rule), ``uniform`` from a uniform
 one (what ``algo.graph_policy=random`` draws), ``topk`` takes each factor's Dmax most probable
@@ -105,9 +105,11 @@ def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(d.mean()), se
 
 
-def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -> list[dict]:
+def ablate(
+    checkpoint: str, episodes: int, seeds: list[int], rules: list[str], base: str = "uniform"
+) -> list[dict]:
     """One row per rule: mean return over len(seeds) x episodes, factor distance, and the
-    paired difference against ``uniform`` (when it is among the rules)."""
+    paired difference against the rule ``base`` (when it is among the rules)."""
     returns: dict[str, list[float]] = {r: [] for r in rules}
     dist: dict[str, list[float]] = {r: [] for r in rules}
     for rule in rules:
@@ -139,9 +141,9 @@ def ablate(checkpoint: str, episodes: int, seeds: list[int], rules: list[str]) -
         }
         if dist[rule]:
             row["factor_distance"] = round(float(np.mean(dist[rule])), 2)
-        if "uniform" in rules and rule != "uniform":
-            diff, se = paired(returns[rule], returns["uniform"])
-            row["minus_uniform"], row["se"] = round(diff, 2), round(se, 2)
+        if base in rules and rule != base:
+            diff, se = paired(returns[rule], returns[base])
+            row[f"minus_{base}"], row["se"] = round(diff, 2), round(se, 2)
         rows.append(row)
     return rows
 
@@ -156,9 +158,10 @@ def main(argv: list[str] | None = None) -> None:
         default="sample,uniform,topk",
         help="eval.graph rules (RULE:F: with eval.factor_fraction=F), or the oracles near, prey",
     )
+    p.add_argument("--base", default="uniform", help="the rule the others are paired against")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
-    for row in ablate(args.checkpoint, args.episodes, seeds, args.rules.split(",")):
+    for row in ablate(args.checkpoint, args.episodes, seeds, args.rules.split(","), args.base):
         print(json.dumps(row))
 
 

@@ -357,10 +357,9 @@ def validate(cfg: Config) -> None:
         check(ff > 0, "eval.factor_fraction", "must be > 0 or null")
         # a family without DDFG's sampled graph never reads it: a key set for nothing
         check(hasattr(cfg.algo, "factor_count"), "eval.factor_fraction", "only ddfg reads it")
-        uniform = cfg.algo.graph_policy == "random" or cfg.eval.graph == "uniform"
         scaling = cfg.algo.qtot_scaling
         check(
-            not uniform or scaling == "mean",
+            cfg.algo.graph_policy != "random" or scaling == "mean",
             "eval.factor_fraction",
             "needs algo.qtot_scaling=mean (a sum over more factors outweighs the identity "
             "factors); null keeps training's M",

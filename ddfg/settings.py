@@ -177,11 +177,11 @@ class EvalConfig:
     Dmax most probable agents, ties at random: the paper's code) | uniform (draw as in
     training from a uniform policy instead: the same Q without the learned graph). See README."""
     factor_fraction: float | None = None
-    """DDFG's uniform evaluation draws take floor(C(N, Dmax) x this) factors instead of
-    training's M (null: M): a denser sampled graph averages the draw's noise out of the
-    greedy choice. Read where evaluation draws uniformly (``algo.graph_policy=random``, or
-    ``eval.graph=uniform``; needs ``algo.qtot_scaling=mean``); a learned policy's draws, the
-    full and the empty graph keep their M."""
+    """The uniform graph policy's (``algo.graph_policy=random``) evaluation draws take
+    floor(C(N, Dmax) x this) factors instead of training's M (null: M): a denser sampled
+    graph averages the draw's noise out of the greedy choice (needs
+    ``algo.qtot_scaling=mean``). A learned policy (``eval.graph=uniform`` too), the full and
+    the empty graph keep their M."""
     background: bool = True
     """Evaluate in a thread beside training, on the weights of the moment it was due."""
 

@@ -44,10 +44,13 @@ def test_defaults_are_the_papers_hopp_settings(cfg):
     assert (a.epsilon_start, a.epsilon_finish, a.epsilon_anneal_steps) == (1.0, 0.05, 50_000)
     assert a.target_update_episodes == 200
     assert (r.graph_episodes, r.batch_episodes, r.update_every_episodes) == (8, 8, 4)
-    if from_yaml:  # algos/ddfg.yaml: DCG's replay of 500 episodes, 2 steps per new episode
+    if from_yaml:  # algos/ddfg.yaml: DCG's replay of 500 episodes, 2 steps per new episode;
+        # evaluation on 84 uniform factors (experiments/log.md §18)
         assert (r.q_episodes, r.updates_per_round) == (500, 8)
+        assert cfg.eval.factor_fraction == 1.0
     else:  # the common replay (default.yaml's), the paper's 5000 episodes
         assert (r.q_episodes, r.updates_per_round) == (5000, 4)
+        assert cfg.eval.factor_fraction is None
     assert a.qtot_scaling == "mean" and a.graph_policy == "random"  # until learned matches
     # CP rank 2, the paper's plain MSE, the action bias early (experiments/log.md §11-§13)
     assert (a.cp_rank, a.td_over_weight, a.td_over_weight_finish) == (2, 1.0, None)
@@ -60,7 +63,8 @@ def test_default_yaml_agrees_with_dataclasses():
     section DDFG's layer sets for its family (its replay, as DCG's layer does)."""
     want = Config().to_dict()
     want["replay"].update(C._layer("algos", "ddfg")["replay"])
-    assert set(C._layer("algos", "ddfg")) == {"algo", "replay"}
+    want["eval"].update(C._layer("algos", "ddfg")["eval"])
+    assert set(C._layer("algos", "ddfg")) == {"algo", "replay", "eval"}
     assert load_config().to_dict() == want
 
 
@@ -353,6 +357,7 @@ def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
     del stored["algo"]["td_over_anneal_steps"]
     for k in ("explore_bias_std", "explore_bias_anneal_start", "explore_bias_anneal_steps"):
         del stored["algo"][k]
+    del stored["eval"]["factor_fraction"]
     run = tmp_path / "old"
     run.mkdir()
     stored["run"]["dir"] = str(run)
@@ -362,6 +367,7 @@ def test_a_stored_config_that_predates_a_setting_resumes_as_it_ran(tmp_path):
     cfg = prepare_run(base, resume=True)
     assert cfg.algo.td_over_weight == 1.0 and cfg.algo.td_over_weight_finish is None
     assert cfg.algo.cp_rank == 1 and cfg.algo.explore_bias_std == 0.0
+    assert cfg.eval.factor_fraction is None  # evaluated as it was: on training's M
     assert C.Config().algo.cp_rank == 2 and C.Config().algo.explore_bias_std == 3.0
     constant = C.with_defaults({"algo": {"td_over_weight": 0.1}})["algo"]
     assert constant["td_over_weight"] == 0.1 and constant["td_over_weight_finish"] is None

@@ -206,9 +206,8 @@ class DDFGPolicy(RecurrentPolicy):
             self.n_factors = a.factor_count(N)
         # evaluation's uniform draws (eval.factor_fraction: denser than training's M, or M)
         ff = cfg.eval.factor_fraction
-        uniform = self.kind == "random" or (self.kind == "learned" and self.eval_graph == "uniform")
         self.eval_factors = self.n_factors
-        if ff is not None and uniform:
+        if ff is not None and self.kind == "random":
             self.eval_factors = max(1, int(math.comb(N, a.max_order) * ff))
         self.graph = None
         if self.kind in ("learned", "random"):
@@ -261,7 +260,7 @@ class DDFGPolicy(RecurrentPolicy):
             return adj, torch.zeros(G, adj.shape[-1])
         if greedy and (self.eval_graph == "uniform" or self.eval_factors != self.n_factors):
             # the same Q under a uniform graph: what the learned graph adds, at one checkpoint;
-            # or the uniform policy's draws, eval_factors of them
+            # or the uniform policy's evaluation draws, eval_factors of them
             probs = uniform_probs(alive, self.eval_factors)
         else:
             probs = self.graph_probs(h, state, alive)

@@ -27,3 +27,5 @@ algo:
 replay:
   q_episodes: 5000
   updates_per_round: 4
+eval:
+  factor_fraction: null      # its runs evaluated on training's 25 factors (default since 12-25: 84)

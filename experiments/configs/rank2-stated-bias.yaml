@@ -15,3 +15,5 @@ algo:
 replay:
   q_episodes: 500
   updates_per_round: 4           # the default's when it ran (now 8)
+eval:
+  factor_fraction: null      # its runs evaluated on training's 25 factors (default since 12-25: 84)

@@ -35,3 +35,4 @@ replay:                      # one-step episodes: fewer, larger updates than HO-
 eval:
   every_env_steps: 1000
   episodes: 32
+  factor_fraction: null      # its runs evaluated on training's M (default since 12-25: C(N, 3))

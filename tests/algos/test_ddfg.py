@@ -536,7 +536,7 @@ def test_a_denser_evaluation_graph_is_refused_where_it_would_mislead(extra, why)
     "extra, columns",
     [
         (["algo.graph_policy=learned"], 25),  # the policy's own M: its network's outputs
-        (["algo.graph_policy=learned", "eval.graph=uniform"], 84),
+        (["algo.graph_policy=learned", "eval.graph=uniform"], 25),  # the ablation's M
         (["algo.graph_policy=full"], 36),  # every pair, as in training
         (["algo.graph_policy=random", "algo.qtot_scaling=sum", "eval.factor_fraction=null"], 25),
     ],

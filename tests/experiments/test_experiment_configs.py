@@ -42,8 +42,10 @@ def test_an_experiment_config_loads_and_sets_what_it_says(path):
         assert cfg.to_dict()["env"] == rules.to_dict()["env"]
     if path.name == "teams.yaml":
         assert cfg.env.name == "matrix" and len(cfg.env.kwargs["teams"]) == 3
-    if path.name == "rank2-stated-u8.yaml":  # log §13, §14: the default since 2026-12-24
-        assert cfg.to_dict() == C.load_config().to_dict()
+    if path.name == "rank2-stated-u8.yaml":  # log §13, §14: the default's training since
+        # 2026-12-24; its runs evaluated on training's 25 factors (the default since 12-25: 84)
+        assert cfg.to_dict() == C.load_config(None, ["eval.factor_fraction=null"]).to_dict()
+        assert C.load_config().eval.factor_fraction == 1.0
     if path.name == "rank1-optimistic.yaml":  # the default until 2026-12-24, its runs' keys
         a, r = cfg.algo, cfg.replay
         assert (a.cp_rank, a.td_over_weight, a.td_over_weight_finish) == (1, 0.1, 1.0)

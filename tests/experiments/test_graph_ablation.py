@@ -43,6 +43,7 @@ def test_a_rule_with_a_factor_fraction_evaluates_on_the_denser_graph(tmp_path, m
     ``uniform:2`` is training's M (2) and plays the very same episodes as ``uniform``."""
     run = tmp_path / "run"
     keys = [*LOCAL_HOPP, f"run.dir={run}", "run.total_env_steps=200", "algo.n_factors=2"]
+    keys.append("eval.factor_fraction=null")  # the run's own evaluation: training's M
     train_local(C.load_config(None, keys))
     seen = []
     real = graph_ablation.evaluate_policy

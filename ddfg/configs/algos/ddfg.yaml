@@ -40,3 +40,5 @@ algo:
 replay:
   q_episodes: 500            # DCG's replay: a small replay forgets the bias's reckless catches soon
   updates_per_round: 8       # 2 gradient steps per new episode (default.yaml: 1)
+eval:
+  factor_fraction: 1.0       # evaluation draws C(N, Dmax) uniform factors: 84 (training: 25)

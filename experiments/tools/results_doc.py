@@ -50,6 +50,10 @@ OLD = "--config experiments/configs/rank1-optimistic.yaml"
 OLD_NAME = "DDFG, rank 1 + optimistic loss (the default until 2026-12-24)"
 _U8 = ("cp-rank/st-r2u8-s0", "cp-rank/st-r2u8-s1")
 _DEFAULT_NOTE = "the config was chosen on seeds 0, 1 (experiments/log.md §13)"
+# the default since 2026-12-25: the same training, evaluation on 84 factors (log §18)
+_DENSE = ("dense-eval/evd-s7", "dense-eval/evd-s8")
+_E25 = "eval.factor_fraction=null"  # the runs before 2026-12-25: evaluation on training's 25
+_U8_NAME = "DDFG, default training, evaluated on 25 factors"
 
 
 def _seeds(run: str, *ks: int) -> tuple[str, ...]:
@@ -61,12 +65,18 @@ def _seeds(run: str, *ks: int) -> tuple[str, ...]:
 PENDING: frozenset[str] = frozenset()
 ROWS = (
     *(
-        Row("DDFG, default config, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),
-            "ddfg train run.seed=K", _DEFAULT_NOTE)
+        Row("DDFG, default config, p = -1", STATED, _DENSE, budget, ("p=-1_r=0", "ddfg"),
+            "ddfg train run.seed=K run.total_env_steps=1000000",
+            "seeds 7, 8: no run used them (experiments/log.md §18)")
+        for budget in (500_000, 1_000_000)
+    ),
+    *(
+        Row(f"{_U8_NAME}, p = -1", STATED, _U8, budget, ("p=-1_r=0", "ddfg"),
+            f"ddfg train {_E25} run.seed=K", _DEFAULT_NOTE)
         for budget in (500_000, 1_000_000, 2_000_000)
     ),
-    Row("DDFG, default config, p = -1", CODES, ("cp-rank/cr-u8-s5", "cp-rank/cr-u8-s6"),
-        2_000_000, ("p=-1_r=0", "ddfg"), f"ddfg train {_CR} run.seed=K",
+    Row(f"{_U8_NAME}, p = -1", CODES, ("cp-rank/cr-u8-s5", "cp-rank/cr-u8-s6"),
+        2_000_000, ("p=-1_r=0", "ddfg"), f"ddfg train {_CR} {_E25} run.seed=K",
         "seeds 5, 6: no run on these rules used them"),
     Row(f"{OLD_NAME}, p = -1", STATED,
         tuple(f"default-2m/ann-s{k}" for k in range(4)), 2_000_000, ("p=-1_r=0", "ddfg"),
@@ -191,9 +201,9 @@ CODES_ARMS = (
         f"{_RECIPE} run.seed=K run.total_env_steps=2000000",
     ),
     Arm(
-        "ddfg (default config)",
+        "ddfg (default training, evaluated on 25 factors)",
         _seeds("cp-rank/cr-u8", 5, 6),
-        f"ddfg train {_CR} run.seed=K (seeds 5, 6)",
+        f"ddfg train {_CR} {_E25} run.seed=K (seeds 5, 6)",
     ),
     Arm(
         "ddfg (rank 1, optimistic: the default until 2026-12-24)",
@@ -222,7 +232,10 @@ CODES_ARMS = (
 )
 _GRID = "ddfg sweep --config deploy/configs/sweeps/hopp-small.yaml"
 STATED_ARMS = (
-    Arm("ddfg (default config)", _U8, "ddfg train run.seed=K"),
+    Arm("ddfg (default config)", _DENSE,
+        "ddfg train run.seed=K run.total_env_steps=1000000 (seeds 7, 8)"),
+    Arm("ddfg (default training, evaluated on 25 factors)", _U8,
+        f"ddfg train {_E25} run.seed=K"),
     Arm("ddfg (rank 1, optimistic: the default until 2026-12-24)",
         tuple(f"default-2m/ann-s{k}" for k in range(4)), f"ddfg train {OLD} run.seed=K",
         packed_without_config=True),
@@ -426,15 +439,18 @@ def render(figures: Path | None = None) -> str:
 
 NOTES = """## Reading the table
 
-- **The default DDFG** (since 2026-12-24: CP rank 2, the paper's plain MSE, a per-episode
-  action bias over the first 200k env steps, DCG's replay of 500 episodes, 2 gradient steps
-  per new episode; experiments/log.md §11-§14) leaves the "never catch" plateau on both rule
-  sets. On the stated rules it is level with DCG at 500k (53.1 ± 0.2 against 52.8 ± 0.4),
-  at 1M 0.4 below SOPCG (55.4 ± 0.1 against 55.8 ± 0.2) and above DCG over its two seeds
-  (28.4 ± 28.4: seed 0 56.7, seed 1 never leaves the plateau) and CW-QMIX (54.7 ± 0.1), and
-  56.4 ± 0.1 at 2M (seeds 0, 1, which the config was chosen on). On the code's rules, on
-  seeds 5 and 6 that no run had used, it passes 10 at 216k and 218k (the paper's
-  111k-289k) and reaches 56.0 ± 0.2 at 2M (the paper's 44.7 ± 6.1).
+- **The default DDFG** (training since 2026-12-24: CP rank 2, the paper's plain MSE, a
+  per-episode action bias over the first 200k env steps, DCG's replay of 500 episodes, 2
+  gradient steps per new episode; since 2026-12-25 its greedy evaluation draws 84 uniform
+  factors instead of training's 25; experiments/log.md §11-§14, §18) leaves the "never
+  catch" plateau on both rule sets. On the stated rules, seeds 7 and 8 that no run had
+  used: 54.9 ± 0.8 at 500k (DCG 52.8 ± 0.4) and 56.2 ± 0.1 at 1M, above SOPCG (55.8 ± 0.2),
+  CW-QMIX (54.7 ± 0.1) and DCG over its two seeds (28.4 ± 28.4: seed 0 56.7, seed 1 never
+  leaves the plateau). The same training evaluated on 25 factors (seeds 0, 1, which the
+  config was chosen on): 53.1 ± 0.2 at 500k, 55.4 ± 0.1 at 1M, 56.4 ± 0.1 at 2M; on the
+  code's rules (seeds 5, 6, unseen) past 10 at 216k and 218k (the paper's 111k-289k) and
+  56.0 ± 0.2 at 2M (the paper's 44.7 ± 6.1). On one checkpoint the 84 factors add 1.2-1.9
+  at 500k and 0.5 at 2M (paired, same start states).
 - **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
   leaves the plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed leave it too. The
   default until 2026-12-24 (rank 1, the optimistic Q loss annealed to the plain MSE over

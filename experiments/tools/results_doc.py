@@ -449,8 +449,8 @@ NOTES = """## Reading the table
   leaves the plateau). The same training evaluated on 25 factors (seeds 0, 1, which the
   config was chosen on): 53.1 ± 0.2 at 500k, 55.4 ± 0.1 at 1M, 56.4 ± 0.1 at 2M; on the
   code's rules (seeds 5, 6, unseen) past 10 at 216k and 218k (the paper's 111k-289k) and
-  56.0 ± 0.2 at 2M (the paper's 44.7 ± 6.1). On one checkpoint the 84 factors add 1.2-1.9
-  at 500k and 0.5 at 2M (paired, same start states).
+  56.0 ± 0.2 at 2M (the paper's 44.7 ± 6.1). Paired on the same checkpoints and start
+  states, the 84 factors add 1.2 and 1.9 at 500k, 0.5 and 1.1 at 1M, 0.5 at 2M (§18).
 - **On the stated rules our ordering is not the paper's.** In its runs at p = -1 only DDFG
   leaves the plateau by 500k; in ours DCG, SOPCG, CW-QMIX and one VDN seed leave it too. The
   default until 2026-12-24 (rank 1, the optimistic Q loss annealed to the plain MSE over

@@ -19,7 +19,9 @@ from tests.algos.helpers import LOCAL_HOPP
 
 
 def test_an_episode_is_recorded_with_its_graphs_and_its_reward_split(tmp_path):
-    cfg = C.load_config(None, [*LOCAL_HOPP, "algo.n_factors=2", "env.penalty=-1.5"])
+    # (the recorded graph is the evaluation's: training's M here, not C(3, 3) x 1.0 = 1)
+    keys = [*LOCAL_HOPP, "algo.n_factors=2", "env.penalty=-1.5", "eval.factor_fraction=null"]
+    cfg = C.load_config(None, keys)
     algo = build(cfg, env_spec(cfg))
     frames = record_episode(make_batch_env(cfg.env, 1, 3), algo.make_policy(), seed=3)
     assert len(frames) == cfg.env.max_steps  # no prey caught by an untrained policy: 20 steps

@@ -208,7 +208,7 @@ class DDFGPolicy(RecurrentPolicy):
         ff = cfg.eval.factor_fraction
         self.eval_factors = self.n_factors
         if ff is not None and self.kind == "random":
-            self.eval_factors = max(1, int(math.comb(N, a.max_order) * ff))
+            self.eval_factors = replace(a, n_factors=None, factor_fraction=ff).factor_count(N)
         self.graph = None
         if self.kind in ("learned", "random"):
             self.graph = GraphPolicy(
